@@ -1,0 +1,34 @@
+# The two commands a new user needs: `make demo` and `make test`. Both build .venv from scratch if needed.
+PY ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test lint bench clean
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV) || python3 -m venv $(VENV)
+
+# torch==2.13.0 first (the CPU build on disk): a later extra never pulls a CUDA build.
+$(STAMP): $(BIN)/python pyproject.toml
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q torch==2.13.0
+	$(BIN)/pip install -q -e '.[train,sim,dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/follow-sim demo
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+bench: $(STAMP)
+	$(BIN)/follow-sim bench
+	$(BIN)/follow-onboard bench
+	$(BIN)/follow-fleet bench
+
+clean:
+	rm -rf $(VENV) out

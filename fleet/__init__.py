@@ -1,0 +1,1 @@
+"""The fleet coordinator: target fusion, target-centred map, potential field, formation, assignment."""

@@ -1,0 +1,1 @@
+"""Software in the loop: the simulated world, emulated devices, the fast fleet, scenarios and metrics."""
