@@ -1,0 +1,149 @@
+"""A serial device on a pseudo-terminal, run by a thread: the emulators' shared plumbing.
+
+The device is reachable at `path`, a symlink to the current pty slave (as udev's /dev/serial/by-id links are):
+`unplug()` closes the pty (a driver's next read fails with EIO, as for a pulled USB cable) and removes the link;
+`replug()` makes a fresh pty behind the same path. These emulators never import the drivers.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import select
+import tempfile
+import threading
+import time
+import tty
+from pathlib import Path
+
+TICK_S = 0.002
+
+
+class PtyDevice:
+    def __init__(self, name: str = "tty", link_dir: str | Path | None = None):
+        self._tmp = None if link_dir is not None else tempfile.TemporaryDirectory(prefix="sim-dev-")
+        self.path = str(Path(link_dir if link_dir is not None else self._tmp.name) / name)
+        self._master: int | None = None
+        self._slave: int | None = None
+        self._lock = threading.RLock()
+        self._thread: threading.Thread | None = None
+        self._running = threading.Event()
+        self._stall_until = 0.0
+        self.bytes_sent = 0
+        self.bytes_dropped = 0
+
+    # -- lifecycle ----------------------------------------------------------------------------------------
+    def start(self) -> PtyDevice:
+        self._plug()
+        self._running.set()
+        self._thread = threading.Thread(target=self._run, name=type(self).__name__, daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        self._unplug()
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def _plug(self) -> None:
+        with self._lock:
+            master, slave = os.openpty()
+            tty.setraw(slave)  # no echo, no line discipline: bytes as on a real UART
+            os.set_blocking(master, False)
+            self._master, self._slave = master, slave
+            link = Path(self.path)
+            if link.is_symlink() or link.exists():
+                link.unlink()
+            link.symlink_to(os.ttyname(slave))
+        self.on_plug()
+
+    def _unplug(self) -> None:
+        with self._lock:
+            if self._master is None:
+                return
+            Path(self.path).unlink(missing_ok=True)
+            for fd in (self._master, self._slave):
+                os.close(fd)
+            self._master = self._slave = None
+
+    # -- fault injection -----------------------------------------------------------------------------------
+    def unplug(self) -> None:
+        """Pull the cable: the pty and the path disappear."""
+        self._unplug()
+
+    def replug(self) -> None:
+        """Plug the cable back: a fresh pty behind the same path, the device freshly powered."""
+        self._plug()
+
+    @property
+    def plugged(self) -> bool:
+        return self._master is not None
+
+    def stall(self, seconds: float) -> None:
+        """Send nothing for `seconds` (a jammed motor, a browned-out sensor); commands are still read."""
+        self._stall_until = time.monotonic() + seconds
+
+    def inject_garbage(self, data: bytes) -> None:
+        """Write `data` into the stream right now, between whatever the device was sending."""
+        self._write(data, force=True)
+
+    # -- for subclasses ---------------------------------------------------------------------------------------
+    def on_plug(self) -> None:
+        """Called on power-up (start and replug)."""
+
+    def on_bytes(self, data: bytes, now: float) -> None:
+        """Bytes the host sent."""
+
+    def on_tick(self, now: float) -> None:
+        """Called every TICK_S: emit what is due."""
+
+    def stalled(self, now: float) -> bool:
+        return now < self._stall_until
+
+    def _write(self, data: bytes, force: bool = False) -> None:
+        with self._lock:
+            if self._master is None or (not force and self.stalled(time.monotonic())):
+                return
+            try:
+                n = os.write(self._master, data)
+            except BlockingIOError:
+                n = 0
+            except OSError as exc:
+                if exc.errno != errno.EIO:
+                    raise
+                n = 0
+            self.bytes_sent += n
+            # A real UART drops what the host does not read in time; so does the emulator.
+            self.bytes_dropped += len(data) - n
+
+    def _run(self) -> None:
+        while self._running.is_set():
+            master = self._master
+            if master is None:
+                time.sleep(TICK_S)
+                continue
+            try:
+                ready, _, _ = select.select([master], [], [], TICK_S)
+            except (OSError, ValueError):
+                continue  # unplugged under our feet
+            now = time.monotonic()
+            if ready:
+                try:
+                    data = os.read(master, 4096)
+                except (BlockingIOError, OSError):
+                    data = b""
+                if data:
+                    self.on_bytes(data, now)
+            if self._master is not None:
+                self.on_tick(now)
