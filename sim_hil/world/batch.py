@@ -1,0 +1,475 @@
+"""`BatchWorld`: B independent worlds stepped at once. Pure and seeded: no clock, no global random state.
+
+Each world b draws from three generators spawned from SeedSequence(seed) -> child b: one for the dynamics
+(pedestrian spawns and goals, random movers), one for the lidar, one for the encoders. Reading sensors therefore
+never changes how the world moves, and the same seed gives the same episode bit for bit.
+
+Every step: clamp the commands to the drive and acceleration limits, drive exact arcs, move the scripted robots,
+move the pedestrians and the target (social force), then test every robot against static geometry,
+pedestrians, other robots (controlled and scripted) and the target. A robot that collides is put back where it
+started the step with zero velocity, so bodies never pass through each other, and is reported for that step.
+
+Arrays are padded so that worlds with different scenarios share one shape: absent pedestrians, pillars and
+scripted robots have radius 0; absent segments lie far away (FAR) and are skipped by count in the lidar.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from msgs.messages import WheelState
+from sim_hil.world.crowd import SocialForceParams, social_force_step
+from sim_hil.world.geometry import StaticMap, segment_hits_circles, segments_cross
+from sim_hil.world.kinematics import integrate_arc, limit_velocity, wheel_speeds
+from sim_hil.world.raycast import scan_batch
+from sim_hil.world.specs import RobotSpec
+
+if TYPE_CHECKING:
+    from sim_hil.scenarios.model import Scenario
+
+KINDS = ("obstacle", "pedestrian", "robot", "target")
+FAR = 1.0e6
+GOAL_REACHED = 0.3  # m: a walker switches to its next goal inside this distance
+STUCK_TIME = 20.0  # s: a pedestrian that has not reached its goal by then draws a new one
+SPAWN_TRIES = 200
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class BatchStepInfo:
+    collided: np.ndarray  # (B, R) bool
+    kinds: np.ndarray  # (B, R, 4) bool, columns in KINDS order
+    collision_kinds: list  # (world, robot, kind) for every True in `kinds`
+
+
+@dataclass(slots=True)
+class _Episode:
+    """Per-world bookkeeping that is not an array: the scenario, the target route, goal regions."""
+
+    scenario: Scenario
+    static: StaticMap
+    route: list
+    route_index: int
+    goal_regions: tuple
+    target_region: object
+
+
+class BatchWorld:
+    def __init__(self, scenarios: list[Scenario], seed: int = 0, n_robots: int | None = None,
+                 robot_spec: RobotSpec | None = None, crowd: SocialForceParams | None = None):
+        if not scenarios:
+            raise ValueError("BatchWorld needs at least one scenario")
+        self.dt = float(scenarios[0].dt)
+        if any(abs(s.dt - self.dt) > 1e-12 for s in scenarios):
+            raise ValueError("all scenarios in a batch must share one dt")
+        self.robot_spec = robot_spec or scenarios[0].robot_spec
+        self.n_worlds = len(scenarios)
+        self.n_robots = int(n_robots or len(scenarios[0].robots))
+        self.crowd = crowd or SocialForceParams()
+        children = np.random.SeedSequence(seed).spawn(self.n_worlds)
+        self._rng_dyn, self._rng_lidar, self._rng_enc = [], [], []
+        for child in children:
+            dyn, lidar, enc = child.spawn(3)
+            self._rng_dyn.append(np.random.default_rng(dyn))
+            self._rng_lidar.append(np.random.default_rng(lidar))
+            self._rng_enc.append(np.random.default_rng(enc))
+        B, R = self.n_worlds, self.n_robots
+        self._cap = {"S": 0, "C": 0, "P": 0, "M": 0, "W": 1}
+        self.time = np.zeros(B)
+        self.step_count = np.zeros(B, dtype=np.int64)
+        self.robot_poses = np.zeros((B, R, 3))
+        self.robot_velocities = np.zeros((B, R, 2))
+        self.wheel_positions = np.zeros((B, R, 2))
+        self.wheel_velocities = np.zeros((B, R, 2))
+        self._wheel_scale = np.ones((B, R, 2))
+        self._episodes: list[_Episode | None] = [None] * B
+        self._alloc(*self._needs(scenarios))
+        self._scan_cache: np.ndarray | None = None
+        for b, sc in enumerate(scenarios):
+            self.reset(b, sc)
+
+    # ----- layout -----------------------------------------------------------------------------------------
+    @staticmethod
+    def _needs(scenarios) -> tuple[int, int, int, int, int]:
+        S = C = P = M = 0
+        W = 1
+        for sc in scenarios:
+            m = sc.static_map()
+            S, C = max(S, len(m.segments)), max(C, len(m.circles))
+            P = max(P, sc.pedestrians.count)
+            M = max(M, len(sc.scripted_robots) + sc.random_movers.count)
+            W = max([W, 2] + [len(r.waypoints) for r in sc.scripted_robots])
+        return S, C, P, M, W
+
+    def _alloc(self, S: int, C: int, P: int, M: int, W: int) -> None:
+        """Grow the padded arrays to hold S segments, C pillars, P pedestrians, M movers of W waypoints."""
+        B, cap = self.n_worlds, self._cap
+        S, C, P, M, W = max(S, cap["S"]), max(C, cap["C"]), max(P, cap["P"]), max(M, cap["M"]), max(W, cap["W"])
+        if (S, C, P, M, W) == (cap["S"], cap["C"], cap["P"], cap["M"], cap["W"]) and hasattr(self, "segments"):
+            return
+
+        def grow(name, shape, fill, dtype=np.float64):
+            new = np.full(shape, fill, dtype=dtype)
+            old = getattr(self, name, None)
+            if old is not None:
+                new[tuple(slice(0, n) for n in old.shape)] = old
+            setattr(self, name, new)
+
+        grow("segments", (B, S, 4), FAR)
+        grow("n_segments", (B,), 0, np.int64)
+        grow("pillars", (B, C, 3), 0.0)
+        A = P + 1  # agent 0 is the target
+        grow("agent_pos", (B, A, 2), FAR)
+        grow("agent_vel", (B, A, 2), 0.0)
+        grow("agent_goal", (B, A, 2), FAR)
+        grow("agent_vpref", (B, A), 0.0)
+        grow("agent_radius", (B, A), 0.0)
+        grow("agent_goal_age", (B, A), 0.0)
+        grow("target_heading", (B,), 0.0)
+        grow("mover_pos", (B, M, 2), FAR)
+        grow("mover_vel", (B, M, 2), 0.0)
+        grow("mover_radius", (B, M), 0.0)
+        grow("mover_speed", (B, M), 0.0)
+        grow("mover_delay", (B, M), 0.0)
+        grow("mover_route", (B, M, W, 2), FAR)
+        grow("mover_route_len", (B, M), 0, np.int64)
+        grow("mover_route_index", (B, M), 0, np.int64)
+        self._cap = {"S": S, "C": C, "P": P, "M": M, "W": W}
+
+    # ----- episodes ---------------------------------------------------------------------------------------
+    def reset(self, b: int, scenario: Scenario | None = None) -> None:
+        """Start a new episode in world b (the same scenario unless one is given), drawing from its generators."""
+        sc = scenario or self._episodes[b].scenario
+        self._alloc(*self._needs([sc]))
+        rng = self._rng_dyn[b]
+        m = sc.static_map()
+        self.segments[b] = FAR
+        self.segments[b, : len(m.segments)] = m.segments
+        self.n_segments[b] = len(m.segments)
+        self.pillars[b] = 0.0
+        self.pillars[b, : len(m.circles)] = m.circles
+        self.time[b] = 0.0
+        self.step_count[b] = 0
+
+        spawns = spawn_poses(sc, self.n_robots, self.robot_spec.radius)
+        self.robot_poses[b] = spawns
+        self.robot_velocities[b] = 0.0
+        self.wheel_positions[b] = 0.0
+        self.wheel_velocities[b] = 0.0
+        enc = self.robot_spec.encoders
+        self._wheel_scale[b] = 1.0 + enc.radius_error_std * self._rng_enc[b].standard_normal((self.n_robots, 2))
+
+        t = sc.target
+        route = [np.array(g, dtype=np.float64) for g in t.goals]
+        target_region = t.goal_region or sc.bounds.shrunk(t.radius + 0.2)
+        self.agent_pos[b] = FAR
+        self.agent_vel[b] = 0.0
+        self.agent_goal[b] = FAR
+        self.agent_vpref[b] = 0.0
+        self.agent_radius[b] = 0.0
+        self.agent_goal_age[b] = 0.0
+        self.agent_pos[b, 0] = (t.start.x, t.start.y)
+        self.agent_goal[b, 0] = route[0] if route else (t.start.x, t.start.y)
+        self.agent_vpref[b, 0] = t.speed
+        self.agent_radius[b, 0] = t.radius
+        self.target_heading[b] = t.start.theta
+
+        ped = sc.pedestrians
+        goal_regions = ped.goal_regions or ped.spawn_regions
+        placed = [np.array([t.start.x, t.start.y, t.radius])] + [np.array([*p[:2], self.robot_spec.radius])
+                                                                for p in spawns]
+        for k in range(ped.count):
+            region = ped.spawn_regions[k % len(ped.spawn_regions)]
+            pos = _free_point(rng, region, ped.radius, m, placed)
+            placed.append(np.array([*pos, ped.radius]))
+            self.agent_pos[b, 1 + k] = pos
+            self.agent_goal[b, 1 + k] = _free_point(rng, goal_regions[k % len(goal_regions)], ped.radius, m, [])
+            self.agent_vpref[b, 1 + k] = rng.uniform(*ped.speed)
+            self.agent_radius[b, 1 + k] = ped.radius
+
+        self.mover_pos[b] = FAR
+        self.mover_vel[b] = 0.0
+        self.mover_radius[b] = 0.0
+        self.mover_speed[b] = 0.0
+        self.mover_delay[b] = 0.0
+        self.mover_route[b] = FAR
+        self.mover_route_len[b] = 0
+        self.mover_route_index[b] = 0
+        movers = [(s.start, s.waypoints, s.speed, s.delay, s.radius) for s in sc.scripted_robots]
+        rm = sc.random_movers
+        for _ in range(rm.count):
+            a = rng.uniform(-math.pi, math.pi)
+            start = (rm.center[0] + rm.radius * math.cos(a), rm.center[1] + rm.radius * math.sin(a))
+            through = np.array(rm.center) + rng.uniform(-rm.spread, rm.spread, 2)
+            end = tuple(np.array(start) + 2.0 * (through - np.array(start)))
+            movers.append((start, (tuple(through), end), rng.uniform(*rm.speed), rng.uniform(*rm.delay),
+                           rm.body_radius))
+        for j, (start, waypoints, speed, delay, radius) in enumerate(movers):
+            self.mover_pos[b, j] = start
+            self.mover_route[b, j, : len(waypoints)] = waypoints
+            self.mover_route_len[b, j] = len(waypoints)
+            self.mover_speed[b, j] = speed
+            self.mover_delay[b, j] = delay
+            self.mover_radius[b, j] = radius
+
+        self._episodes[b] = _Episode(sc, m, route, 0, goal_regions, target_region)
+        self._scan_cache = None
+
+    # ----- stepping ---------------------------------------------------------------------------------------
+    def step(self, commands: np.ndarray) -> BatchStepInfo:
+        """Advance every world by dt under commands (B, R, 2) of (v, w)."""
+        spec, dt = self.robot_spec, self.dt
+        commands = np.asarray(commands, dtype=np.float64).reshape(self.n_worlds, self.n_robots, 2)
+        vel = limit_velocity(commands, self.robot_velocities, spec.v_max, spec.w_max, spec.a_max, spec.alpha_max, dt)
+        old_poses = self.robot_poses
+        poses = integrate_arc(old_poses, vel, dt)
+        self._step_encoders(vel)
+        self._step_movers()
+        self._step_crowd(poses)
+        kinds = self._collisions(poses)
+        collided = kinds.any(axis=-1)
+        poses[collided] = old_poses[collided]
+        vel[collided] = 0.0
+        self.robot_poses, self.robot_velocities = poses, vel
+        self.time += dt
+        self.step_count += 1
+        self._scan_cache = None
+        hits = [(int(b), int(i), KINDS[k]) for b, i, k in zip(*np.nonzero(kinds), strict=True)]
+        return BatchStepInfo(collided, kinds, hits)
+
+    def _step_encoders(self, vel: np.ndarray) -> None:
+        """Wheels turn by the ground travel over their true radius, plus slip; speeds carry white noise."""
+        enc, spec = self.robot_spec.encoders, self.robot_spec
+        nominal = wheel_speeds(vel, spec.wheel_radius, spec.track_width) * self.dt / self._wheel_scale
+        slip = np.stack([r.standard_normal((self.n_robots, 2)) for r in self._rng_enc])
+        noise = np.stack([r.standard_normal((self.n_robots, 2)) for r in self._rng_enc])
+        turned = nominal * (1.0 + enc.slip_std * slip)
+        self.wheel_positions += turned
+        self.wheel_velocities = turned / self.dt + enc.noise_std * noise
+
+    def _step_movers(self) -> None:
+        dt = self.dt
+        waiting = self.mover_delay > 0
+        self.mover_delay = np.maximum(self.mover_delay - dt, 0.0)
+        done = self.mover_route_index >= self.mover_route_len
+        idx = np.minimum(self.mover_route_index, self.mover_route.shape[2] - 1)
+        goal = np.take_along_axis(self.mover_route, idx[..., None, None], axis=2)[:, :, 0, :]
+        to_goal = goal - self.mover_pos
+        dist = np.linalg.norm(to_goal, axis=-1)
+        step = np.minimum(self.mover_speed * dt, dist)
+        moving = ~waiting & ~done & (self.mover_radius > 0)
+        direction = to_goal / np.maximum(dist, 1e-12)[..., None]
+        delta = np.where(moving[..., None], direction * step[..., None], 0.0)
+        self.mover_pos = self.mover_pos + delta
+        self.mover_vel = delta / dt
+        self.mover_route_index = self.mover_route_index + (moving & (dist - step < 1e-9))
+
+    def _step_crowd(self, robot_poses: np.ndarray) -> None:
+        bodies = np.concatenate([
+            np.concatenate([robot_poses[..., :2], np.full(robot_poses.shape[:2] + (1,), self.robot_spec.radius)], -1),
+            np.concatenate([self.mover_pos, self.mover_radius[..., None]], -1),
+        ], axis=1)
+        pos, vel = social_force_step(self.agent_pos, self.agent_vel, self.agent_goal, self.agent_vpref,
+                                     self.agent_radius, self.segments, self.pillars, bodies, self.dt, self.crowd)
+        self.agent_pos, self.agent_vel = pos, vel
+        speed = np.linalg.norm(vel[:, 0], axis=-1)
+        self.target_heading = np.where(speed > 1e-3, np.arctan2(vel[:, 0, 1], vel[:, 0, 0]), self.target_heading)
+        self.agent_goal_age += self.dt
+        reached = (np.linalg.norm(self.agent_goal - pos, axis=-1) < GOAL_REACHED) & (self.agent_radius > 0)
+        stuck = (self.agent_goal_age > STUCK_TIME) & (self.agent_radius > 0)
+        stuck[:, 0] = False  # the target keeps its route
+        for b, a in zip(*np.nonzero(reached | stuck), strict=True):
+            self._next_goal(int(b), int(a))
+
+    def _next_goal(self, b: int, a: int) -> None:
+        ep, rng = self._episodes[b], self._rng_dyn[b]
+        m = ep.static
+        self.agent_goal_age[b, a] = 0.0
+        if a > 0:
+            region = ep.goal_regions[(a - 1) % len(ep.goal_regions)]
+            self.agent_goal[b, a] = _free_point(rng, region, self.agent_radius[b, a], m, [])
+            return
+        after = ep.scenario.target.after_last
+        if ep.route_index + 1 < len(ep.route):
+            ep.route_index += 1
+            self.agent_goal[b, 0] = ep.route[ep.route_index]
+        elif after == "loop" and ep.route:
+            ep.route_index = 0
+            self.agent_goal[b, 0] = ep.route[0]
+        elif after == "random":
+            self.agent_goal[b, 0] = _free_point(rng, ep.target_region, self.agent_radius[b, 0], m, [])
+        else:
+            self.agent_goal[b, 0] = self.agent_pos[b, 0]
+            self.agent_vpref[b, 0] = 0.0
+
+    def _collisions(self, poses: np.ndarray) -> np.ndarray:
+        """(B, R, 4) contact of each robot's body, at its new pose, with each kind of thing."""
+        r = self.robot_spec.radius
+        xy = poses[..., :2]
+        B, R = xy.shape[:2]
+        kinds = np.zeros((B, R, 4), dtype=bool)
+        kinds[..., 0] = batch_static_distance(xy, self.segments, self.pillars) < r
+        ped_d = np.linalg.norm(xy[:, :, None, :] - self.agent_pos[:, None, 1:, :], axis=-1)
+        kinds[..., 1] = ((ped_d < r + self.agent_radius[:, None, 1:]) & (self.agent_radius[:, None, 1:] > 0)).any(-1)
+        rr = np.linalg.norm(xy[:, :, None, :] - xy[:, None, :, :], axis=-1)
+        rr[:, np.arange(R), np.arange(R)] = np.inf
+        mr = np.linalg.norm(xy[:, :, None, :] - self.mover_pos[:, None, :, :], axis=-1)
+        hit_mover = (mr < r + self.mover_radius[:, None, :]) & (self.mover_radius[:, None, :] > 0)
+        kinds[..., 2] = (rr < 2 * r).any(-1) | hit_mover.any(-1)
+        kinds[..., 3] = np.linalg.norm(xy - self.agent_pos[:, None, 0, :], axis=-1) < r + self.agent_radius[:, None, 0]
+        return kinds
+
+    # ----- sensors ----------------------------------------------------------------------------------------
+    def sensor_poses(self) -> np.ndarray:
+        """(B, R, 3) lidar poses in the world frame: robot pose composed with the mount."""
+        m = self.robot_spec.lidar.mount
+        x, y, th = self.robot_poses[..., 0], self.robot_poses[..., 1], self.robot_poses[..., 2]
+        c, s = np.cos(th), np.sin(th)
+        return np.stack([x + c * m.x - s * m.y, y + s * m.x + c * m.y, th + m.theta], axis=-1)
+
+    def body_circles(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Everything a lidar sees as a circle: (B, C, 3) circles, (B,) counts, (B, C) owning robot or -1."""
+        B, R = self.n_worlds, self.n_robots
+        robots = np.concatenate([self.robot_poses[..., :2], np.full((B, R, 1), self.robot_spec.radius)], -1)
+        circles = np.concatenate([
+            self.pillars,
+            np.concatenate([self.agent_pos, self.agent_radius[..., None]], -1),
+            np.concatenate([self.mover_pos, self.mover_radius[..., None]], -1),
+            robots,
+        ], axis=1)
+        owner = np.full(circles.shape[:2], -1, dtype=np.int64)
+        owner[:, -R:] = np.arange(R)
+        return circles, np.full(B, circles.shape[1], dtype=np.int64), owner
+
+    def scan_ranges(self) -> np.ndarray:
+        """(B, R, beams) float32 ranges at the current time, inf = no return; noise and dropouts included.
+
+        Computed once per step (the first call draws the noise) and the same array is returned until the next
+        step or reset; do not write into it.
+        """
+        if self._scan_cache is not None:
+            return self._scan_cache
+        lidar = self.robot_spec.lidar
+        circles, n_circles, owner = self.body_circles()
+        ranges = scan_batch(self.sensor_poses(), self.segments, self.n_segments, circles, n_circles, owner,
+                            lidar.angle_min, lidar.angle_increment, lidar.beams, lidar.range_max)
+        shape = ranges.shape[1:]
+        for b, rng in enumerate(self._rng_lidar):
+            noise = rng.standard_normal(shape, dtype=np.float32)
+            drop = rng.random(shape, dtype=np.float32) < lidar.dropout_prob
+            row = ranges[b] + np.float32(lidar.noise_std) * noise
+            row[drop | (row < lidar.range_min) | (row > lidar.range_max)] = np.inf
+            ranges[b] = row
+        self._scan_cache = ranges
+        return ranges
+
+    def wheel_states(self) -> list[list[WheelState]]:
+        """[b][i] encoder reading of robot i in world b (cumulative wheel angles, rad; speeds, rad/s)."""
+        return [[WheelState(float(self.time[b]), float(self.wheel_positions[b, i, 0]),
+                            float(self.wheel_positions[b, i, 1]), float(self.wheel_velocities[b, i, 0]),
+                            float(self.wheel_velocities[b, i, 1])) for i in range(self.n_robots)]
+                for b in range(self.n_worlds)]
+
+    # ----- ground truth -----------------------------------------------------------------------------------
+    @property
+    def target_pose(self) -> np.ndarray:
+        """(B, 3) x, y, heading."""
+        return np.concatenate([self.agent_pos[:, 0], self.target_heading[:, None]], axis=-1)
+
+    @property
+    def target_velocity(self) -> np.ndarray:
+        return self.agent_vel[:, 0].copy()
+
+    @property
+    def target_radius(self) -> np.ndarray:
+        return self.agent_radius[:, 0].copy()
+
+    def pedestrians(self, b: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World b's real pedestrians: positions (P, 2), velocities (P, 2), radii (P,)."""
+        n = self._episodes[b].scenario.pedestrians.count
+        return (self.agent_pos[b, 1:1 + n].copy(), self.agent_vel[b, 1:1 + n].copy(),
+                self.agent_radius[b, 1:1 + n].copy())
+
+    def scripted_robots(self, b: int) -> tuple[np.ndarray, np.ndarray]:
+        """World b's scripted robots: positions (M, 2), radii (M,)."""
+        real = self.mover_radius[b] > 0
+        return self.mover_pos[b, real].copy(), self.mover_radius[b, real].copy()
+
+    def scenario(self, b: int) -> Scenario:
+        return self._episodes[b].scenario
+
+    def static_map(self, b: int) -> StaticMap:
+        return self._episodes[b].static
+
+    def line_of_sight(self, b: int, p: np.ndarray, q: np.ndarray) -> bool:
+        """No static geometry and no pedestrian crosses the segment p-q in world b."""
+        p = np.asarray(p, dtype=np.float64).reshape(1, 2)
+        q = np.asarray(q, dtype=np.float64).reshape(1, 2)
+        segs = self.segments[b, : self.n_segments[b]]
+        ped_pos, _, ped_r = self.pedestrians(b)
+        pil = self.pillars[b][self.pillars[b, :, 2] > 0]
+        blocked = (segments_cross(p, q, segs)[0] or segment_hits_circles(p, q, pil[:, :2], pil[:, 2])[0]
+                   or segment_hits_circles(p, q, ped_pos, ped_r)[0])
+        return not bool(blocked)
+
+
+def batch_static_distance(xy: np.ndarray, segments: np.ndarray, pillars: np.ndarray) -> np.ndarray:
+    """(B, N, 2) points, (B, S, 4), (B, C, 3) -> (B, N) distance to the nearest wall or pillar surface."""
+    a = segments[:, None, :, 0:2]
+    d = segments[:, None, :, 2:4] - a
+    rel = xy[:, :, None, :] - a
+    t = np.clip(np.sum(rel * d, axis=-1) / np.maximum(np.sum(d * d, axis=-1), 1e-12), 0.0, 1.0)
+    best = np.full(xy.shape[:2], np.inf)
+    if segments.shape[1]:
+        best = np.linalg.norm(rel - t[..., None] * d, axis=-1).min(axis=-1)
+    if pillars.shape[1]:
+        dc = np.linalg.norm(xy[:, :, None, :] - pillars[:, None, :, 0:2], axis=-1) - pillars[:, None, :, 2]
+        dc = np.where(pillars[:, None, :, 2] > 0, np.maximum(dc, 0.0), np.inf)
+        best = np.minimum(best, dc.min(axis=-1))
+    return best
+
+
+def _clear(m, pos: np.ndarray, radius: float, placed: list) -> bool:
+    if m.distance(pos[None])[0] < radius + 0.1:
+        return False
+    return all(np.hypot(*(pos - c[:2])) >= radius + c[2] + 0.1 for c in placed)
+
+
+def _free_point(rng: np.random.Generator, region, radius: float, m, placed: list) -> np.ndarray:
+    """A uniform point in `region` clear of static geometry and of `placed` circles (best effort)."""
+    pos = region.sample(rng)
+    for _ in range(SPAWN_TRIES):
+        if _clear(m, pos, radius, placed):
+            return pos
+        pos = region.sample(rng)
+    return pos
+
+
+def spawn_poses(sc: Scenario, n: int, radius: float) -> np.ndarray:
+    """(n, 3) robot start poses: the scenario's, then extra robots placed on a grid behind the first spawn,
+    each clear of walls, the target and earlier robots (deterministic, no random draw)."""
+    poses = [np.array([p.x, p.y, p.theta]) for p in sc.robots[:n]]
+    if len(poses) == n:
+        return np.array(poses).reshape(n, 3)
+    m = sc.static_map()
+    first = poses[0]
+    c, s = math.cos(first[2]), math.sin(first[2])
+    placed = [np.array([sc.target.start.x, sc.target.start.y, sc.target.radius])]
+    placed += [np.array([p[0], p[1], radius]) for p in poses]
+    spacing = 2.0 * radius + 0.4
+    for ring in range(1, 30):
+        for back in range(0, ring + 1):
+            for side in sorted(range(-ring, ring + 1), key=abs):
+                if max(back, abs(side)) != ring or len(poses) == n:
+                    continue
+                dx, dy = -back * spacing, side * spacing
+                pos = np.array([first[0] + c * dx - s * dy, first[1] + s * dx + c * dy])
+                if _clear(m, pos, radius, placed):
+                    poses.append(np.array([pos[0], pos[1], first[2]]))
+                    placed.append(np.array([pos[0], pos[1], radius]))
+        if len(poses) == n:
+            return np.array(poses)
+    raise ValueError(f"scenario {sc.name!r}: no free place for {n} robots")

@@ -1,0 +1,49 @@
+"""Differential-drive kinematics: command limits, acceleration limits and exact arc integration.
+
+All functions are vectorised over any leading shape (..., 2) of (v, w) and (..., 3) of (x, y, theta).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def limit_velocity(command: np.ndarray, current: np.ndarray, v_max: float, w_max: float, a_max: float,
+                   alpha_max: float, dt: float) -> np.ndarray:
+    """The (v, w) the wheels reach after one period: the command clipped to v in [0, v_max],
+    |w| <= w_max, then approached from `current` no faster than a_max and alpha_max allow."""
+    cmd = np.nan_to_num(np.asarray(command, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
+    v = np.clip(cmd[..., 0], 0.0, v_max)
+    w = np.clip(cmd[..., 1], -w_max, w_max)
+    dv = np.clip(v - current[..., 0], -a_max * dt, a_max * dt)
+    dw = np.clip(w - current[..., 1], -alpha_max * dt, alpha_max * dt)
+    out = np.empty(cmd.shape)
+    # Clip again: a `current` outside the limits (a collision stop is not) must still come out inside.
+    out[..., 0] = np.clip(current[..., 0] + dv, 0.0, v_max)
+    out[..., 1] = np.clip(current[..., 1] + dw, -w_max, w_max)
+    return out
+
+
+def integrate_arc(pose: np.ndarray, velocity: np.ndarray, dt: float) -> np.ndarray:
+    """Exact pose after driving constant (v, w) for dt: a circular arc, or a straight line when w ~ 0."""
+    x, y, th = pose[..., 0], pose[..., 1], pose[..., 2]
+    v, w = velocity[..., 0], velocity[..., 1]
+    th1 = th + w * dt
+    straight = np.abs(w) < 1e-9
+    w_safe = np.where(straight, 1.0, w)
+    # Arc: x' = x + v/w (sin th1 - sin th), y' = y - v/w (cos th1 - cos th); the straight limit uses the
+    # midpoint heading, which is the first-order expansion of the same formula.
+    dx = np.where(straight, v * dt * np.cos(th + 0.5 * w * dt), v / w_safe * (np.sin(th1) - np.sin(th)))
+    dy = np.where(straight, v * dt * np.sin(th + 0.5 * w * dt), -v / w_safe * (np.cos(th1) - np.cos(th)))
+    out = np.empty(np.shape(pose))
+    out[..., 0] = x + dx
+    out[..., 1] = y + dy
+    out[..., 2] = (th1 + np.pi) % (2.0 * np.pi) - np.pi
+    return out
+
+
+def wheel_speeds(velocity: np.ndarray, wheel_radius: float, track_width: float) -> np.ndarray:
+    """(..., 2) body (v, w) -> (..., 2) wheel angular speeds (left, right), rad/s."""
+    v, w = velocity[..., 0], velocity[..., 1]
+    return np.stack([(v - 0.5 * track_width * w) / wheel_radius, (v + 0.5 * track_width * w) / wheel_radius],
+                    axis=-1)

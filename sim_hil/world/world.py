@@ -1,0 +1,120 @@
+"""`World`: one simulated world, the single-world face of `BatchWorld` (B = 1), with message-level sensors."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from msgs.messages import LaserScan, WheelState
+from sim_hil.world.batch import BatchWorld
+from sim_hil.world.crowd import SocialForceParams
+from sim_hil.world.geometry import StaticMap
+from sim_hil.world.specs import RobotSpec
+
+if TYPE_CHECKING:
+    from sim_hil.scenarios.model import Scenario
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class StepInfo:
+    collided: np.ndarray  # (R,) bool: robot i collided during this step
+    kinds: np.ndarray  # (R, 4) bool, columns in sim_hil.world.KINDS order
+    collision_kinds: list  # (robot_index, kind) with kind in {"obstacle", "pedestrian", "robot", "target"}
+
+
+class World:
+    def __init__(self, scenario: Scenario, seed: int = 0, n_robots: int | None = None,
+                 robot_spec: RobotSpec | None = None, crowd: SocialForceParams | None = None):
+        self.batch = BatchWorld([scenario], seed=seed, n_robots=n_robots, robot_spec=robot_spec, crowd=crowd)
+        self.scenario = scenario
+        self.dt = self.batch.dt
+        self.n_robots = self.batch.n_robots
+        self.robot_spec = self.batch.robot_spec
+
+    def reset(self, scenario: Scenario | None = None) -> None:
+        """A new episode, drawn from the same generators (so episode k after seed s is reproducible)."""
+        self.batch.reset(0, scenario)
+        self.scenario = self.batch.scenario(0)
+
+    def step(self, commands) -> StepInfo:
+        commands = np.asarray(commands, dtype=np.float64).reshape(1, self.n_robots, 2)
+        info = self.batch.step(commands)
+        return StepInfo(info.collided[0], info.kinds[0], [(i, k) for _, i, k in info.collision_kinds])
+
+    @property
+    def time(self) -> float:
+        return float(self.batch.time[0])
+
+    @property
+    def step_count(self) -> int:
+        return int(self.batch.step_count[0])
+
+    # ----- sensors ----------------------------------------------------------------------------------------
+    def scan_ranges(self) -> np.ndarray:
+        """(R, beams) float32 ranges of every robot's lidar now (inf = no return)."""
+        return self.batch.scan_ranges()[0]
+
+    def scan(self, i: int) -> LaserScan:
+        """Robot i's lidar at `time`, in its `laser` frame (mount: robot_spec.lidar.mount)."""
+        lidar = self.robot_spec.lidar
+        return LaserScan(stamp=self.time, angle_min=lidar.angle_min, angle_increment=lidar.angle_increment,
+                         range_min=lidar.range_min, range_max=lidar.range_max,
+                         ranges=self.scan_ranges()[i].copy(), time_increment=0.0, scan_time=1.0 / lidar.rate_hz,
+                         frame_id="laser")
+
+    def wheel_state(self, i: int) -> WheelState:
+        b = self.batch
+        return WheelState(self.time, float(b.wheel_positions[0, i, 0]), float(b.wheel_positions[0, i, 1]),
+                          float(b.wheel_velocities[0, i, 0]), float(b.wheel_velocities[0, i, 1]))
+
+    # ----- ground truth -----------------------------------------------------------------------------------
+    @property
+    def robot_poses(self) -> np.ndarray:
+        return self.batch.robot_poses[0].copy()
+
+    @property
+    def robot_velocities(self) -> np.ndarray:
+        return self.batch.robot_velocities[0].copy()
+
+    @property
+    def target_pose(self) -> np.ndarray:
+        return self.batch.target_pose[0]
+
+    @property
+    def target_velocity(self) -> np.ndarray:
+        return self.batch.target_velocity[0]
+
+    @property
+    def target_radius(self) -> float:
+        return float(self.batch.agent_radius[0, 0])
+
+    @property
+    def pedestrian_positions(self) -> np.ndarray:
+        return self.batch.pedestrians(0)[0]
+
+    @property
+    def pedestrian_velocities(self) -> np.ndarray:
+        return self.batch.pedestrians(0)[1]
+
+    @property
+    def pedestrian_radius(self) -> np.ndarray:
+        """(P,) radii."""
+        return self.batch.pedestrians(0)[2]
+
+    @property
+    def scripted_robot_positions(self) -> np.ndarray:
+        return self.batch.scripted_robots(0)[0]
+
+    @property
+    def static_map(self) -> StaticMap:
+        return self.batch.static_map(0)
+
+    def static_distance(self, points) -> np.ndarray:
+        """(N, 2) points -> (N,) distance to the nearest static geometry (walls, boxes, pillars)."""
+        return self.static_map.distance(points)
+
+    def line_of_sight(self, p, q) -> bool:
+        """True when no static geometry and no pedestrian lies between p and q."""
+        return self.batch.line_of_sight(0, p, q)
