@@ -1,0 +1,69 @@
+"""Scan segmentation: consecutive valid beams form one cluster until the range jumps or the points part.
+
+Two neighbouring returns belong together when |r_i - r_{i+1}| <= jump_abs + jump_rel * min(r_i, r_{i+1}) and
+their Euclidean distance is <= max_gap (the classic 'jump distance' segmentation, e.g. Premebida & Nunes 2005).
+A gap of missing returns (inf) also splits. With a full 360-degree scan the last and first beams are neighbours.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from msgs.config import param
+
+
+@dataclass(frozen=True)
+class ClusterConfig:
+    jump_abs: float = param(0.15, "range jump that always splits", "m", lo=0.0, hi=5.0)
+    jump_rel: float = param(0.05, "extra allowed range jump per metre of range", lo=0.0, hi=1.0)
+    max_gap: float = param(0.2, "largest distance between neighbouring points of one cluster", "m",
+                           lo=0.01, hi=5.0)
+
+
+@dataclass(frozen=True, slots=True)
+class Cluster:
+    points: np.ndarray  # (n, 2) in the frame the points were given in
+    centroid: np.ndarray  # (2,)
+    width: float  # metres, distance between the two end points (chord)
+    first_beam: int
+    last_beam: int  # inclusive, modulo the beam count for a wrapped cluster
+
+
+def segment(ranges: np.ndarray, points: np.ndarray, angle_increment: float, cfg: ClusterConfig) -> list[Cluster]:
+    """ranges (N,) raw (inf = no return), points (N, 2) the beams as points in any frame (rows of invalid beams
+    are ignored). Returns clusters in beam order."""
+    r = np.asarray(ranges, dtype=np.float64)
+    n = r.size
+    ok = np.isfinite(r)
+    if not ok.any():
+        return []
+    full_circle = abs(angle_increment * n) >= 2.0 * math.pi - 1e-6
+    nxt = np.roll(np.arange(n), -1)
+    with np.errstate(invalid="ignore"):
+        jump = np.abs(r - r[nxt]) <= cfg.jump_abs + cfg.jump_rel * np.minimum(r, r[nxt])
+        gap = np.linalg.norm(points - points[nxt], axis=1) <= cfg.max_gap
+    joined = ok & ok[nxt] & jump & gap  # joined[i]: beam i and beam i+1 are one cluster
+    if not full_circle:
+        joined[-1] = False
+    if joined.all():
+        order = np.arange(n)
+        new = np.zeros(n, dtype=bool)
+        new[0] = True
+    else:
+        # walk the beams starting at one that begins a cluster, so no cluster straddles the array's end
+        k = int(np.flatnonzero(~joined)[0]) + 1
+        order = (k + np.arange(n)) % n
+        new = np.concatenate([[True], ~joined[order][:-1]])
+    keep = ok[order]
+    order, new = order[keep], new[keep]
+    starts = np.flatnonzero(new)
+    ends = np.append(starts[1:], order.size) - 1
+    pts = points[order]
+    sums = np.add.reduceat(pts, starts, axis=0)
+    counts = np.diff(np.append(starts, order.size))
+    widths = np.linalg.norm(pts[ends] - pts[starts], axis=1)
+    return [Cluster(pts[s:e + 1], sums[c] / counts[c], float(widths[c]), int(order[s]), int(order[e]))
+            for c, (s, e) in enumerate(zip(starts, ends, strict=True))]

@@ -1,0 +1,255 @@
+"""One control cycle of the robot, wiring odometry, perception, tracking, goal, planner and safety together.
+
+Pure: no IO, no clock. The process (`onboard.cli run`), the SIL and the fast simulator all call
+`OnboardCore.step(scan, wheel_state, plan, fleet_target, now)` once per scan and `handle_command` for fleet
+commands; an optional `clock` argument only measures the stages (the benchmark).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from msgs.config import param
+from msgs.geometry import Pose2D
+from msgs.messages import (
+    CommandKind,
+    FleetCommand,
+    FormationPlan,
+    LaserScan,
+    RobotMode,
+    RobotReport,
+    TargetEstimate,
+    TargetStatus,
+    WheelState,
+)
+from onboard.classical_planner import DwaConfig, DynamicWindowPlanner
+from onboard.clusters import ClusterConfig, segment
+from onboard.goal_source import GoalConfig, GoalSource
+from onboard.observation import ObservationSpec, build_observation
+from onboard.odometry import DiffDriveOdometry, OdometryConfig, PoseHistory
+from onboard.perception import MapStack, beams_to_odom, scan_to_points, to_body
+from onboard.policy import OnnxPolicy
+from onboard.safety import SafetyAction, SafetyConfig, SafetyGovernor, SafetyResult
+from onboard.target_tracker import TargetTracker, TrackerConfig
+
+STAGES = ("odometry", "perception", "tracking", "goal", "policy", "safety", "report")
+
+
+@dataclass(frozen=True)
+class OnboardConfig:
+    robot_id: str = param("r0", "this robot's id in the fleet's key space")
+    anchor: tuple[float, float, float] = param((0.0, 0.0, 0.0), "pose (x, y, theta) of this robot's odom frame "
+                                               "in the fleet frame: its start pose")
+    lidar_mount: tuple[float, float, float] = param((0.05, 0.0, 0.0), "lidar pose (x, y, theta) in base_link")
+    model_path: str = param("", "ONNX policy file; empty: the dynamic-window planner drives")
+    target_hint: tuple[float, ...] = param((), "fleet-frame (x, y) of the target at start; empty: wait for a "
+                                           "designate command or the fleet's estimate")
+    report_points: int = param(90, "scan points per RobotReport (evenly decimated)", lo=0, hi=4096)
+    fleet_target_scale: float = param(2.0, "the fleet estimate's covariance is inflated by this before use "
+                                      "(it already contains this robot's own measurement)", lo=1.0, hi=100.0)
+    fleet_target_timeout: float = param(0.5, "a fleet estimate older than this is ignored", "s", lo=0.01,
+                                        hi=10.0)
+    odometry: OdometryConfig = param(OdometryConfig(), "wheel odometry")
+    clusters: ClusterConfig = param(ClusterConfig(), "scan segmentation")
+    tracker: TrackerConfig = param(TrackerConfig(), "target tracker")
+    goal: GoalConfig = param(GoalConfig(), "goal source")
+    safety: SafetyConfig = param(SafetyConfig(), "safety governor")
+    dwa: DwaConfig = param(DwaConfig(), "dynamic-window planner (used when model_path is empty)")
+
+
+@dataclass(frozen=True, slots=True)
+class StepOutput:
+    left: float  # wheel speed command, rad/s (per-wheel sign applied)
+    right: float
+    v: float  # the governed body command, m/s, rad/s
+    w: float
+    report: RobotReport
+    safety: SafetyResult
+    planner_v: float  # what the planner asked for, before the governor
+    planner_w: float
+    stage_s: dict[str, float] = field(default_factory=dict)  # per-stage seconds, only with a clock
+
+
+def target_to_fleet(est: TargetEstimate, anchor: Pose2D) -> TargetEstimate:
+    """odom-frame estimate -> fleet frame: rotate position, velocity and both covariance blocks."""
+    c, s = math.cos(anchor.theta), math.sin(anchor.theta)
+    rot = np.array([[c, -s], [s, c]])
+    big = np.zeros((4, 4))
+    big[:2, :2] = big[2:, 2:] = rot
+    p = anchor.apply(np.array([est.x, est.y]))[0]
+    vel = rot @ np.array([est.vx, est.vy])
+    cov = big @ est.covariance @ big.T
+    return TargetEstimate(est.stamp, float(p[0]), float(p[1]), float(vel[0]), float(vel[1]), cov, est.status,
+                          "fleet")
+
+
+class OnboardCore:
+    def __init__(self, cfg: OnboardConfig, spec: ObservationSpec | None = None,
+                 policy: OnnxPolicy | None = None) -> None:
+        self.cfg = cfg
+        self.spec = spec or ObservationSpec()
+        self.anchor = Pose2D(*cfg.anchor)
+        self.mount = Pose2D(*cfg.lidar_mount)
+        if policy is None and cfg.model_path:
+            policy = OnnxPolicy(cfg.model_path, self.spec)
+        self.policy = policy
+        self.planner = DynamicWindowPlanner(cfg.dwa)
+        self.odometry = DiffDriveOdometry(cfg.odometry)
+        self.history = PoseHistory()
+        self.maps = MapStack(self.spec)
+        self.tracker = TargetTracker(cfg.tracker)
+        self.goals = GoalSource(cfg.goal, cfg.robot_id, self.anchor)
+        self.governor = SafetyGovernor(cfg.safety)
+        self.goal_history: deque[np.ndarray] = deque(maxlen=self.spec.goal_history)
+        self.scan_stamp: float | None = None
+        self.scan_points: np.ndarray | None = None  # latest raw scan, base_link
+        self.scan_fleet: np.ndarray = np.zeros((0, 2), dtype=np.float32)
+        self.odom_stamp: float | None = None
+        self._fleet_target_stamp = -math.inf
+        if len(cfg.target_hint) == 2:
+            self.designate(np.array(cfg.target_hint))
+
+    def designate(self, fleet_xy: np.ndarray) -> None:
+        self.tracker.designate(self.anchor.inverse().apply(np.asarray(fleet_xy, dtype=np.float64))[0])
+
+    def handle_command(self, cmd: FleetCommand) -> None:
+        if cmd.robot_id not in ("", self.cfg.robot_id):
+            return
+        if cmd.kind is CommandKind.ESTOP:
+            self.governor.estop("estop:fleet")
+        elif cmd.kind is CommandKind.RELEASE:
+            self.governor.release()
+        elif cmd.kind is CommandKind.DESIGNATE_TARGET and math.isfinite(cmd.x) and math.isfinite(cmd.y):
+            self.designate(np.array([cmd.x, cmd.y]))
+
+    # --- stages ---------------------------------------------------------------------------------------------
+
+    def _odometry(self, ws: WheelState | None) -> None:
+        if ws is None:
+            return
+        odom = self.odometry.update(ws)
+        if odom is not None:
+            self.history.add(odom)
+            self.odom_stamp = odom.stamp
+        elif not all(math.isfinite(x) for x in (ws.stamp, ws.left_position, ws.right_position,
+                                                 ws.left_velocity, ws.right_velocity)):
+            self.odom_stamp = math.nan  # the governor stops on it until a valid message arrives
+
+    def _perception(self, scan: LaserScan | None) -> np.ndarray | None:
+        """New scan -> map stack; returns its beams in the odom frame (NaN = no return) for the tracker."""
+        if scan is None or (self.scan_stamp is not None and scan.stamp <= self.scan_stamp):
+            return None
+        if not (math.isfinite(scan.stamp) and np.all(~np.isnan(scan.ranges))):
+            self.scan_points = np.array([[math.nan, math.nan]])  # the governor stops on it
+            self.scan_stamp = scan.stamp if math.isfinite(scan.stamp) else self.scan_stamp
+            return None
+        self.scan_stamp = scan.stamp
+        self.scan_points = scan_to_points(scan, self.mount)
+        if not len(self.history):
+            return None
+        n = len(scan.ranges)
+        poses = (self.history.at(scan.stamp + scan.time_increment * np.arange(n)) if scan.time_increment > 0
+                 else self.history.at(scan.stamp))
+        beams = beams_to_odom(scan, self.mount, poses)
+        self.maps.add(beams)
+        step = max(1, n // self.cfg.report_points) if self.cfg.report_points else 0
+        if step:
+            pts = beams[::step]
+            self.scan_fleet = self.anchor.apply(pts[np.isfinite(pts[:, 0])]).astype(np.float32)
+        return beams
+
+    def _tracking(self, scan: LaserScan | None, beams: np.ndarray | None,
+                  fleet_target: TargetEstimate | None, now: float) -> TargetEstimate | None:
+        if beams is not None:
+            ranges = np.where(np.isfinite(beams[:, 0]), np.asarray(scan.ranges, dtype=np.float64), np.inf)
+            clusters = segment(ranges, beams, scan.angle_increment, self.cfg.clusters)
+            sensor = self.history.pose_at(scan.stamp).compose(self.mount)
+            self.tracker.step(clusters, np.array([sensor.x, sensor.y]), scan.stamp)
+        if (fleet_target is not None and fleet_target.stamp > self._fleet_target_stamp
+                and now - fleet_target.stamp <= self.cfg.fleet_target_timeout
+                and fleet_target.status in (TargetStatus.TRACKING, TargetStatus.OCCLUDED)):
+            self._fleet_target_stamp = fleet_target.stamp
+            self._fuse_fleet_target(fleet_target)
+        return self.tracker.estimate(now)
+
+    def _fuse_fleet_target(self, ft: TargetEstimate) -> None:
+        inv = self.anchor.inverse()
+        c, s = math.cos(inv.theta), math.sin(inv.theta)
+        rot = np.array([[c, -s], [s, c]])
+        t = max(ft.stamp, self.tracker.t)
+        # carry a late estimate forward to the filter's time with its own velocity
+        p_fleet = np.array([ft.x + ft.vx * (t - ft.stamp), ft.y + ft.vy * (t - ft.stamp)])
+        z = inv.apply(p_fleet)[0]
+        r = rot @ np.asarray(ft.covariance)[:2, :2] @ rot.T * self.cfg.fleet_target_scale
+        self.tracker.update_external(z, r, t)
+
+    def _plan(self, goal_odom: np.ndarray | None, pose: np.ndarray) -> tuple[float, float]:
+        if goal_odom is None:
+            self.goal_history.clear()
+            return 0.0, 0.0
+        self.goal_history.append(goal_odom)
+        goals = list(self.goal_history)
+        goals = [goals[0]] * (self.spec.goal_history - len(goals)) + goals
+        goals_body = to_body(np.array(goals), pose)
+        if self.policy is None:
+            pts = self.scan_points if self.scan_points is not None else np.zeros((0, 2))
+            return self.planner.plan(pts, goals_body[-1], (self.odometry.v, self.odometry.w))
+        obs = build_observation(self.spec, self.maps.grids(pose), goals_body,
+                                np.array([self.odometry.v, self.odometry.w]))
+        return self.policy.act(obs)
+
+    # --- the cycle ------------------------------------------------------------------------------------------
+
+    def step(self, scan: LaserScan | None, wheel_state: WheelState | None, plan: FormationPlan | None,
+             fleet_target: TargetEstimate | None, now: float,
+             clock: Callable[[], float] | None = None) -> StepOutput:
+        """One control cycle at time `now`. Any input may be None (nothing new this cycle)."""
+        times: dict[str, float] = {}
+        t0 = clock() if clock else 0.0
+
+        def mark(stage: str) -> None:
+            nonlocal t0
+            if clock:
+                t1 = clock()
+                times[stage] = t1 - t0
+                t0 = t1
+
+        self._odometry(wheel_state)
+        mark("odometry")
+        beams = self._perception(scan)
+        mark("perception")
+        if plan is not None:
+            self.goals.offer_plan(plan)
+        est = self._tracking(scan, beams, fleet_target, now)
+        mark("tracking")
+        pose = self.history.at(now) if len(self.history) else np.zeros(3)
+        goal = self.goals.goal(now, est, self.tracker.last_seen if self.tracker.active else None, pose[:2])
+        mark("goal")
+        pv, pw = self._plan(goal.position, pose) if len(self.history) else (0.0, 0.0)
+        mark("policy")
+        stamps: dict[str, float | None] = {"scan": self.scan_stamp, "odom": self.odom_stamp}
+        if goal.mode is RobotMode.FOLLOW_PLAN:
+            stamps["plan"] = goal.source_stamp
+        elif goal.mode is RobotMode.FOLLOW_LOCAL:
+            stamps["target"] = goal.source_stamp
+        res = self.governor.step(pv, pw, now, self.scan_points, stamps)
+        left, right = self.odometry.wheel_speeds(res.v, res.w)
+        mark("safety")
+        if res.action is SafetyAction.ESTOP:
+            mode = RobotMode.ESTOP
+        elif res.action is SafetyAction.STOP:
+            mode = RobotMode.STOPPED
+        else:
+            mode = goal.mode
+        fleet_pose = self.anchor.compose(Pose2D(float(pose[0]), float(pose[1]), float(pose[2])))
+        target = target_to_fleet(est, self.anchor) if est is not None else None
+        reason = res.reason or goal.reason
+        report = RobotReport(self.cfg.robot_id, now, fleet_pose, self.odometry.v, self.odometry.w, mode, target,
+                             self.scan_fleet, reason)
+        mark("report")
+        return StepOutput(left, right, res.v, res.w, report, res, pv, pw, times)

@@ -1,0 +1,126 @@
+"""Differential-drive dead reckoning from wheel encoders, and a pose history for scan-time alignment.
+
+Kinematics (REP-103, x forward, y left): with wheel travel dl, dr (metres) over one encoder interval,
+ds = (dl + dr) / 2, dtheta = (dr - dl) / track_width, and the pose advances along the exact circular arc
+(dx, dy) = ds * (sin(dtheta) / dtheta, (1 - cos(dtheta)) / dtheta) in the body frame at the interval's start.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from msgs.config import param
+from msgs.geometry import Pose2D, wrap_angle
+from msgs.messages import Odometry, WheelState
+
+
+@dataclass(frozen=True)
+class OdometryConfig:
+    wheel_radius: float = param(0.05, "wheel radius", "m", lo=0.005, hi=1.0)
+    track_width: float = param(0.3, "distance between the two wheels' contact points", "m", lo=0.05, hi=3.0)
+    left_sign: int = param(1, "extra sign on the left wheel, for a driver that reports raw motor direction",
+                           choices=(-1, 1))
+    right_sign: int = param(1, "extra sign on the right wheel", choices=(-1, 1))
+    max_step: float = param(0.5, "an encoder interval longer than this restarts integration (dropout)", "s",
+                            lo=0.01, hi=10.0)
+
+
+def arc_step(pose: Pose2D, ds: float, dtheta: float) -> Pose2D:
+    """The pose after driving arc length ds while turning by dtheta (exact arc)."""
+    if abs(dtheta) < 1e-9:
+        fx, fy = ds, 0.5 * ds * dtheta  # second-order series of the arc
+    else:
+        fx = ds * math.sin(dtheta) / dtheta
+        fy = ds * (1.0 - math.cos(dtheta)) / dtheta
+    return pose.compose(Pose2D(fx, fy, dtheta))
+
+
+class DiffDriveOdometry:
+    """State: the pose of base_link in the odom frame. `update(wheel_state)` returns the new `Odometry` or
+    None when the message is rejected (non-finite, or not newer than the last one); a rejected message leaves
+    the state as it was so the safety governor sees odometry go stale."""
+
+    def __init__(self, cfg: OdometryConfig) -> None:
+        self.cfg = cfg
+        self.pose = Pose2D()
+        self.v = 0.0
+        self.w = 0.0
+        self.stamp: float | None = None
+        self._last: WheelState | None = None
+
+    def update(self, ws: WheelState) -> Odometry | None:
+        values = (ws.stamp, ws.left_position, ws.right_position, ws.left_velocity, ws.right_velocity)
+        if not all(math.isfinite(v) for v in values):
+            return None
+        if self._last is not None and ws.stamp <= self._last.stamp:
+            return None
+        r, b = self.cfg.wheel_radius, self.cfg.track_width
+        sl, sr = self.cfg.left_sign, self.cfg.right_sign
+        if self._last is not None and ws.stamp - self._last.stamp <= self.cfg.max_step:
+            dl = sl * r * (ws.left_position - self._last.left_position)
+            dr = sr * r * (ws.right_position - self._last.right_position)
+            self.pose = arc_step(self.pose, 0.5 * (dl + dr), (dr - dl) / b)
+        self.v = 0.5 * r * (sl * ws.left_velocity + sr * ws.right_velocity)
+        self.w = r * (sr * ws.right_velocity - sl * ws.left_velocity) / b
+        self._last = ws
+        self.stamp = ws.stamp
+        return Odometry(ws.stamp, self.pose, self.v, self.w)
+
+    def wheel_speeds(self, v: float, w: float) -> tuple[float, float]:
+        """Body (v, w) -> (left, right) wheel speeds in rad/s, with the same per-wheel signs."""
+        r, b = self.cfg.wheel_radius, self.cfg.track_width
+        return self.cfg.left_sign * (v - 0.5 * w * b) / r, self.cfg.right_sign * (v + 0.5 * w * b) / r
+
+
+class PoseHistory:
+    """The last `capacity` odometry poses; `at(t)` interpolates (x, y, theta) at any stamp or array of stamps.
+
+    Between samples: linear in x, y and in the unwrapped heading. Past the newest sample: extrapolated with the
+    newest body velocity for at most `max_extrapolation` seconds (a scan can be stamped a few ms after the last
+    encoder message); before the oldest sample: the oldest pose.
+    """
+
+    def __init__(self, capacity: int = 64, max_extrapolation: float = 0.2) -> None:
+        self._buf: deque[tuple[float, float, float, float, float, float]] = deque(maxlen=capacity)
+        self.max_extrapolation = max_extrapolation
+
+    def __len__(self) -> int:
+        return len(self._buf)
+
+    def add(self, odom: Odometry) -> None:
+        if self._buf and odom.stamp <= self._buf[-1][0]:
+            return
+        theta = odom.pose.theta
+        if self._buf:  # keep the heading unwrapped so interpolation never goes the long way round
+            prev = self._buf[-1][3]
+            theta = prev + math.remainder(theta - prev, 2.0 * math.pi)
+        self._buf.append((odom.stamp, odom.pose.x, odom.pose.y, theta, odom.v, odom.w))
+
+    def at(self, t) -> np.ndarray:
+        """(3,) for a scalar stamp, (N, 3) for (N,) stamps. Raises LookupError when empty."""
+        if not self._buf:
+            raise LookupError("no odometry yet")
+        a = np.asarray(self._buf)
+        ts = np.asarray(t, dtype=np.float64)
+        tq = np.atleast_1d(ts)
+        out = np.stack([np.interp(tq, a[:, 0], a[:, k]) for k in (1, 2, 3)], axis=-1)
+        ahead = tq > a[-1, 0]
+        if ahead.any():
+            dt = np.minimum(tq[ahead] - a[-1, 0], self.max_extrapolation)
+            _, x, y, th, v, w = a[-1]
+            thq = th + w * dt
+            # exact arc at constant (v, w): the same model as the odometry itself
+            small = np.abs(w) < 1e-9
+            safe_w = w if not small else 1.0
+            dx = np.where(small, v * dt * np.cos(th), v / safe_w * (np.sin(thq) - np.sin(th)))
+            dy = np.where(small, v * dt * np.sin(th), -v / safe_w * (np.cos(thq) - np.cos(th)))
+            out[ahead] = np.stack([x + dx, y + dy, thq], axis=-1)
+        return out[0] if ts.ndim == 0 else out
+
+    def pose_at(self, t: float) -> Pose2D:
+        x, y, theta = self.at(t)
+        return Pose2D(float(x), float(y), wrap_angle(float(theta)))

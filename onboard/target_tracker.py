@@ -1,0 +1,185 @@
+"""Target tracking: lidar clusters -> target candidates -> constant-velocity Kalman track (filterpy).
+
+State x = [x, y, vx, vy] in the robot's odom frame, white-noise-acceleration process model (filterpy's
+Q_discrete_white_noise, Bar-Shalom 'piecewise white noise'). Each scan: predict to the scan stamp, take the
+clusters whose size fits the target, fit a circle of the target's radius to each (the lidar sees only the near
+side, so the centroid lies about (pi/4) * radius short of the centre), and update with the candidate of least
+Mahalanobis distance d^2 = y^T S^-1 y inside the chi-square gate. No candidate in the gate: the track coasts
+(OCCLUDED, covariance growing with Q) and after `lost_timeout` it is LOST. The fleet's fused estimate and an
+optional beacon enter as further position measurements with their own covariance.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.common import Q_discrete_white_noise
+from filterpy.kalman import KalmanFilter
+
+from msgs.config import param
+from msgs.messages import TargetEstimate, TargetStatus
+from onboard.clusters import Cluster
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    target_radius: float = param(0.25, "radius of the target's lidar cross-section (circle model)", "m",
+                                 lo=0.02, hi=2.0)
+    min_width: float = param(0.08, "narrowest cluster (chord) that can be the target", "m", lo=0.0, hi=5.0)
+    max_width: float = param(0.8, "widest cluster (chord) that can be the target", "m", lo=0.01, hi=10.0)
+    min_points: int = param(2, "fewest returns in a target cluster", lo=1, hi=1000)
+    measurement_std: float = param(0.03, "std of one lidar centre measurement", "m", lo=0.001, hi=2.0)
+    accel_std: float = param(1.0, "std of the target's acceleration (process noise)", "m/s^2", lo=0.01,
+                             hi=20.0)
+    init_speed_std: float = param(0.7, "velocity std at designation", "m/s", lo=0.01, hi=10.0)
+    gate_chi2: float = param(13.8, "Mahalanobis gate d^2 (2 dof; 13.8 = 99.9 %)", lo=1.0, hi=100.0)
+    max_jump: float = param(1.2, "largest distance between prediction and an accepted measurement", "m",
+                            lo=0.05, hi=10.0)
+    lost_timeout: float = param(3.0, "coasting longer than this reports LOST", "s", lo=0.1, hi=60.0)
+    designate_radius: float = param(1.0, "a designation hint picks the nearest candidate within this", "m",
+                                    lo=0.05, hi=10.0)
+    max_speed: float = param(2.0, "velocity estimates are clipped to this speed", "m/s", lo=0.1, hi=20.0)
+
+
+def circle_center(points: np.ndarray, radius: float, sensor: np.ndarray, iterations: int = 5) -> np.ndarray:
+    """Centre of a circle of known radius through the visible arc `points` (n, 2), seen from `sensor` (2,).
+
+    Start: centroid pushed (pi/4) * radius away from the sensor (the mean of returns spaced evenly in bearing
+    over a near half-circle); then Gauss-Newton on sum_i (|p_i - c| - radius)^2."""
+    centroid = points.mean(axis=0)
+    ray = centroid - sensor
+    start = centroid + (math.pi / 4.0) * radius * ray / max(float(np.hypot(*ray)), 1e-9)
+    if len(points) < 3:
+        return start
+    c = start
+    for _ in range(iterations):
+        d = points - c
+        dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
+        res = dist - radius
+        jac = -d / dist[:, None]
+        jtj = jac.T @ jac + 1e-6 * np.eye(2)
+        c = c - np.linalg.solve(jtj, jac.T @ res)
+    # a fit that wandered off (nearly straight arc, outliers) falls back to the start value
+    return c if np.hypot(*(c - centroid)) <= 2.0 * radius else start
+
+
+class TargetTracker:
+    """One target. `designate(hint, now)`, then `step(clusters, sensor, stamp)` every scan; `estimate(now)`."""
+
+    H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
+
+    def __init__(self, cfg: TrackerConfig) -> None:
+        self.cfg = cfg
+        self.kf: KalmanFilter | None = None
+        self.t = 0.0  # stamp the filter state refers to
+        self.last_seen = -math.inf
+        self.hint: np.ndarray | None = None
+        self.last_distance2: float | None = None  # Mahalanobis d^2 of the last accepted lidar measurement
+
+    @property
+    def active(self) -> bool:
+        return self.kf is not None
+
+    def designate(self, hint: np.ndarray) -> None:
+        """Forget the track; the next scan initialises it on the candidate nearest `hint` (odom frame)."""
+        self.kf = None
+        self.hint = np.asarray(hint, dtype=np.float64).reshape(2)
+
+    def _start(self, z: np.ndarray, stamp: float) -> None:
+        kf = KalmanFilter(dim_x=4, dim_z=2)
+        kf.x = np.array([z[0], z[1], 0.0, 0.0])
+        s2, v2 = self.cfg.measurement_std ** 2, self.cfg.init_speed_std ** 2
+        kf.P = np.diag([s2, s2, v2, v2])
+        kf.H = self.H.copy()
+        kf.R = np.eye(2) * s2
+        self.kf, self.t, self.last_seen, self.hint = kf, stamp, stamp, None
+
+    def predict(self, stamp: float) -> None:
+        if self.kf is None or stamp <= self.t:
+            return
+        dt = stamp - self.t
+        self.kf.F = np.array([[1.0, 0.0, dt, 0.0], [0.0, 1.0, 0.0, dt], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+        self.kf.Q = Q_discrete_white_noise(2, dt, self.cfg.accel_std ** 2, block_size=2, order_by_dim=False)
+        self.kf.predict()
+        self.t = stamp
+
+    def mahalanobis2(self, z: np.ndarray, r: np.ndarray) -> float:
+        y = z - self.H @ self.kf.x
+        s = self.H @ self.kf.P @ self.H.T + r
+        return float(y @ np.linalg.solve(s, y))
+
+    def _update(self, z: np.ndarray, r: np.ndarray) -> None:
+        self.kf.update(z, R=r)
+        speed = float(np.hypot(*self.kf.x[2:]))
+        if speed > self.cfg.max_speed:
+            self.kf.x[2:] *= self.cfg.max_speed / speed
+
+    def candidates(self, clusters: list[Cluster], sensor: np.ndarray) -> np.ndarray:
+        """(M, 2) fitted centres of the clusters whose size fits the target."""
+        c = self.cfg
+        fits = [circle_center(k.points, c.target_radius, sensor) for k in clusters
+                if len(k.points) >= c.min_points and c.min_width <= k.width <= c.max_width]
+        return np.array(fits).reshape(-1, 2)
+
+    def step(self, clusters: list[Cluster], sensor: np.ndarray, stamp: float) -> TargetEstimate | None:
+        """One scan: clusters and the lidar position, both in the odom frame, at the scan's stamp."""
+        cands = self.candidates(clusters, np.asarray(sensor, dtype=np.float64))
+        self.last_distance2 = None
+        if self.kf is None:
+            if self.hint is not None and len(cands):
+                d = np.hypot(*(cands - self.hint).T)
+                k = int(np.argmin(d))
+                if d[k] <= self.cfg.designate_radius:
+                    self._start(cands[k], stamp)
+            return self.estimate(stamp)
+        self.predict(stamp)
+        if len(cands):
+            r = self.kf.R
+            d2 = np.array([self.mahalanobis2(z, r) for z in cands])
+            jump = np.hypot(*(cands - self.kf.x[:2]).T)
+            d2[jump > self.cfg.max_jump] = np.inf
+            k = int(np.argmin(d2))
+            if d2[k] <= self.cfg.gate_chi2:
+                self._update(cands[k], r)
+                self.last_seen = stamp
+                self.last_distance2 = float(d2[k])
+        return self.estimate(stamp)
+
+    def update_external(self, z: np.ndarray, r: np.ndarray, stamp: float) -> bool:
+        """A position measurement from elsewhere (the fleet's fused estimate, a beacon), odom frame, with its
+        2x2 covariance. Gated like a lidar measurement; when no track exists it seeds the designation hint.
+        Returns whether it was applied."""
+        z = np.asarray(z, dtype=np.float64).reshape(2)
+        r = np.asarray(r, dtype=np.float64).reshape(2, 2)
+        if not (np.isfinite(z).all() and np.isfinite(r).all()):
+            return False
+        if self.kf is None or self.status(stamp) is TargetStatus.LOST:
+            self.designate(z)
+            return False
+        self.predict(stamp)
+        if self.mahalanobis2(z, r) > self.cfg.gate_chi2:
+            return False
+        self._update(z, r)
+        return True
+
+    def status(self, now: float) -> TargetStatus:
+        if self.kf is None:
+            return TargetStatus.NONE
+        if self.last_seen >= self.t:
+            return TargetStatus.TRACKING
+        return TargetStatus.OCCLUDED if now - self.last_seen <= self.cfg.lost_timeout else TargetStatus.LOST
+
+    def estimate(self, now: float) -> TargetEstimate | None:
+        """The track at `now` (predicted forward, never mutating the filter), odom frame; None without one."""
+        if self.kf is None:
+            return None
+        x, p = self.kf.x.copy(), self.kf.P.copy()
+        dt = now - self.t
+        if dt > 0:
+            f = np.eye(4)
+            f[0, 2] = f[1, 3] = dt
+            q = Q_discrete_white_noise(2, dt, self.cfg.accel_std ** 2, block_size=2, order_by_dim=False)
+            x, p = f @ x, f @ p @ f.T + q
+        return TargetEstimate(now, float(x[0]), float(x[1]), float(x[2]), float(x[3]), p, self.status(now), "odom")
