@@ -1,0 +1,84 @@
+"""Formation points to robots: minimum total distance (scipy.optimize.linear_sum_assignment), a hysteresis bonus
+for keeping last plan's slot, then local swaps that remove crossing paths (paper: "partial adjustment can be done
+locally to avoid path crossings").
+
+Without the bonus the minimum-distance assignment never crosses (swapping two crossing paths shortens their sum
+by the triangle inequality); the bonus can trade a little distance for stability, and the swaps take back any
+crossing that trade made.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial.distance import cdist
+
+from msgs.config import param
+
+
+@dataclass(frozen=True, slots=True)
+class AssignmentConfig:
+    keep_bonus: float = param(0.5, "distance a robot may save by giving up its last slot before it does "
+                                   "(hysteresis)", "m", lo=0.0, hi=10.0)
+    keep_radius: float = param(0.5, "a point this close to a robot's last slot counts as that slot", "m",
+                               lo=0.0, hi=10.0)
+
+
+def keep_bonus(previous: list[np.ndarray | None], points: np.ndarray, cfg: AssignmentConfig) -> np.ndarray:
+    """(N, M) bonus: cfg.keep_bonus where point j lies within keep_radius of robot i's last slot (any frame,
+    as long as both are in the same one)."""
+    bonus = np.zeros((len(previous), len(points)))
+    for i, slot in enumerate(previous):
+        if slot is not None and len(points):
+            near = np.hypot(points[:, 0] - slot[0], points[:, 1] - slot[1]) <= cfg.keep_radius
+            bonus[i, near] = cfg.keep_bonus
+    return bonus
+
+
+def assign(robots: np.ndarray, points: np.ndarray, bonus: np.ndarray | None = None) -> np.ndarray:
+    """(N,) index into `points` for each of the (N, 2) `robots`, -1 for a robot left without a point (M < N)."""
+    robots = np.asarray(robots, dtype=np.float64).reshape(-1, 2)
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    out = np.full(len(robots), -1, dtype=np.int64)
+    if not len(robots) or not len(points):
+        return out
+    cost = cdist(robots, points)
+    if bonus is not None:
+        cost = cost - bonus
+    rows, cols = linear_sum_assignment(cost)
+    out[rows] = cols
+    return uncross(robots, points, out)
+
+
+def uncross(robots: np.ndarray, points: np.ndarray, assignment: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """Swap the goals of pairs of robots whose straight paths cross, most-shortening swap first, until none
+    cross. Each swap shortens the total path (triangle inequality), so this ends."""
+    out = assignment.copy()
+    who = np.flatnonzero(out >= 0)
+    i, j = np.triu_indices(len(who), k=1)
+    i, j = who[i], who[j]
+    for _ in range(len(who) * len(who) + 1):
+        a0, a1, b0, b1 = robots[i], points[out[i]], robots[j], points[out[j]]
+        crossing = segments_cross(a0, a1, b0, b1)
+        if not crossing.any():
+            break
+        gain = (np.linalg.norm(a1 - a0, axis=1) + np.linalg.norm(b1 - b0, axis=1)
+                - np.linalg.norm(b1 - a0, axis=1) - np.linalg.norm(a1 - b0, axis=1))
+        gain = np.where(crossing, gain, -np.inf)
+        k = int(np.argmax(gain))
+        if gain[k] < -tol:
+            break
+        out[i[k]], out[j[k]] = out[j[k]], out[i[k]]
+    return out
+
+
+def segments_cross(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray:
+    """Whether segments a0-a1 and b0-b1 (each (K, 2)) cross properly: at one point inside both."""
+
+    def orient(p, q, r):
+        return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0])
+
+    return ((orient(a0, a1, b0) * orient(a0, a1, b1) < 0.0)
+            & (orient(b0, b1, a0) * orient(b0, b1, a1) < 0.0))

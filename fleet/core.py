@@ -1,0 +1,150 @@
+"""The coordinator's pure core: all robots' reports in, one goal per robot out.
+
+FleetCore.step(reports, now) runs target fusion, the target-centred map, the potential field, the iterative
+formation and the assignment (or one of the paper's baselines instead of field and formation) and returns a
+FormationPlan in the fleet frame. No clock, sockets or threads: the caller passes `now`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from fleet.assignment import AssignmentConfig, assign, keep_bonus
+from fleet.baselines import fixed_points, single_point
+from fleet.formation import FormationConfig, choose_points
+from fleet.fusion import FusionConfig, TargetFusion
+from fleet.potential_field import FieldConfig, FieldState, PotentialField
+from fleet.target_map import TargetMap, TargetMapConfig
+from msgs.config import param
+from msgs.geometry import Pose2D
+from msgs.messages import FormationPlan, RobotMode, RobotReport, TargetEstimate, TargetStatus
+
+log = logging.getLogger(__name__)
+
+MODES = ("potential", "fixed", "single")
+
+# Robots in these modes cannot drive to a goal: they get none and stay in the map as obstacles.
+_INACTIVE = (RobotMode.ESTOP, RobotMode.FAULT)
+
+
+@dataclass(frozen=True, slots=True)
+class FleetConfig:
+    mode: str = param("potential", "formation planner: the potential field or a paper baseline",
+                      choices=MODES)
+    max_report_age: float = param(0.5, "reports older than this at plan time are ignored", "s", lo=0.0,
+                                  hi=60.0)
+    max_report_lead: float = param(0.2, "reports stamped this far after plan time (clock skew) are ignored",
+                                   "s", lo=0.0, hi=60.0)
+    fusion: FusionConfig = param(FusionConfig(), "target fusion")
+    map: TargetMapConfig = param(TargetMapConfig(), "target-centred obstacle map")
+    field: FieldConfig = param(FieldConfig(), "potential field and admissible goals")
+    formation: FormationConfig = param(FormationConfig(), "iterative formation")
+    assignment: AssignmentConfig = param(AssignmentConfig(), "point-to-robot assignment")
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class PlanSnapshot:
+    """What the last plan was made from, target frame, for plots and diagnostics."""
+
+    target_pose: Pose2D  # fleet frame
+    occupancy: np.ndarray  # (cells, cells)
+    field: FieldState | None  # None in the baseline modes
+    points: np.ndarray  # (M, 2) formation points, target frame, in the order chosen
+    robots: np.ndarray  # (N, 2) robot positions, target frame, in plan order
+    goals: np.ndarray  # (N, 2) goals, target frame, in plan order
+
+
+class FleetCore:
+    def __init__(self, cfg: FleetConfig | None = None) -> None:
+        self.cfg = cfg if cfg is not None else FleetConfig()
+        self.mode = self.cfg.mode
+        self.fusion = TargetFusion(self.cfg.fusion)
+        self.map = TargetMap(self.cfg.map)
+        self.field = PotentialField(self.map.grid, self.cfg.field)
+        self.seq = 0
+        self.last: PlanSnapshot | None = None
+        self._heading: float | None = None
+        self._slots: dict[str, np.ndarray] = {}  # robot id -> last formation point, target frame
+        self._mapped: dict[str, float] = {}  # robot id -> stamp of its last report put in the map
+
+    def set_mode(self, mode: str) -> None:
+        if mode not in MODES:
+            raise ValueError(f"mode {mode!r} is not one of {list(MODES)}")
+        self.mode = mode
+
+    def step(self, reports: Sequence[RobotReport], now: float) -> FormationPlan | None:
+        """The plan at `now`, or None when there is nothing to plan: no fresh report, or no target track
+        (never seen, or LOST)."""
+        fresh = self._fresh(reports, now)
+        target = self.fusion.step([r.target for r in fresh], now)
+        if not fresh or target is None or target.status is TargetStatus.LOST:
+            return None
+        active = [r for r in fresh if r.mode not in _INACTIVE]
+        robots = np.array([[r.pose.x, r.pose.y] for r in active]).reshape(-1, 2)
+        target_pose = Pose2D(target.x, target.y, self._target_heading(target, robots))
+        self._add_scans(fresh, robots, target)
+        occupancy = self.map.occupancy(target_pose, now)
+        to_target = target_pose.inverse()
+        robots_t = to_target.apply(robots)
+
+        state = None
+        n = len(active)
+        if self.mode == "potential":
+            moving = target.speed >= self.cfg.field.cone_min_speed
+            state = self.field.evaluate(occupancy, moving)
+            previous = np.array([self._slots[r.robot_id] for r in active if r.robot_id in self._slots])
+            points_t = choose_points(self.field, state, n, self.cfg.formation, previous)
+        elif self.mode == "fixed":
+            points_t = fixed_points(n, self.cfg.field.comfort_distance)
+        else:
+            points_t = single_point(self.cfg.field.comfort_distance)[:n]
+
+        # Assignment in the target frame: the same distances as in the fleet frame, and the slots compare.
+        slots = [self._slots.get(r.robot_id) for r in active]
+        which = assign(robots_t, points_t, keep_bonus(slots, points_t, self.cfg.assignment))
+        # A robot left without a point (the free space around the target is full) holds its position.
+        goals_t = robots_t.copy()
+        goals_t[which >= 0] = points_t[which[which >= 0]]
+        if (which < 0).any():
+            log.info("event=short_formation robots=%d points=%d", n, len(points_t))
+        self._slots = {r.robot_id: goals_t[i] for i, r in enumerate(active) if which[i] >= 0}
+
+        self.seq += 1
+        self.last = PlanSnapshot(target_pose, occupancy, state, points_t, robots_t, goals_t)
+        return FormationPlan(now, self.seq, self.mode, target, tuple(r.robot_id for r in active),
+                             target_pose.apply(goals_t).reshape(-1, 2))
+
+    def _fresh(self, reports: Sequence[RobotReport], now: float) -> list[RobotReport]:
+        """The newest report per robot, if recent, sorted by robot id."""
+        newest: dict[str, RobotReport] = {}
+        for r in reports:
+            age = now - r.stamp
+            if not (-self.cfg.max_report_lead <= age <= self.cfg.max_report_age) or not r.pose.is_finite():
+                continue
+            if r.robot_id not in newest or r.stamp > newest[r.robot_id].stamp:
+                newest[r.robot_id] = r
+        return [newest[k] for k in sorted(newest)]
+
+    def _target_heading(self, target: TargetEstimate, robots: np.ndarray) -> float:
+        """The fused heading; before the target first walks, pointing away from the robots, so that they
+        start out behind it."""
+        if self.fusion.heading is not None:
+            self._heading = self.fusion.heading
+        elif self._heading is None:
+            away = target.position - (robots.mean(axis=0) if len(robots) else target.position)
+            self._heading = math.atan2(away[1], away[0]) if np.hypot(*away) > 1e-6 else 0.0
+        return self._heading
+
+    def _add_scans(self, fresh: list[RobotReport], robots: np.ndarray, target: TargetEstimate) -> None:
+        new = [r for r in fresh if self._mapped.get(r.robot_id) != r.stamp]
+        self._mapped = {r.robot_id: r.stamp for r in fresh}
+        if not new:
+            return
+        points = np.concatenate([np.asarray(r.scan_points, dtype=np.float64).reshape(-1, 2) for r in new])
+        self.map.add(max(r.stamp for r in new), points, robots, self.cfg.field.robot_radius,
+                     target.position, self.cfg.field.target_radius)

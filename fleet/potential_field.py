@@ -1,0 +1,137 @@
+"""The target-centred potential field F = F_ro + F_ra + F_a (paper eq. 7) and where a robot may stand.
+
+- F_ro, obstacle repulsion: inversely proportional to the distance to the closest obstacle, from a Euclidean
+  distance transform of the target-centred map (scipy.ndimage.distance_transform_edt), computed once per plan.
+- F_a, target attraction: proportional to the squared difference between the distance to the target and the
+  comfortable following distance (the paper's "second order of the distance", centred on where a follower
+  should be rather than on the target itself, which is kept out).
+- F_ra, ally repulsion: the same inverse shape around each formation point already chosen; it is added
+  point by point by `fleet.formation`, over a window of `ally_radius`.
+
+Admissible cells are free (at least robot radius + margin from every obstacle), inside the comfortable band,
+out of the keep-out disc around the target and out of the cone ahead of its motion, and connected to the target
+through free space (scipy.ndimage.label). Costs are evaluated only over the comfort annulus, the only place a
+goal is normally chosen; the whole grid is evaluated on demand (fallback, plots).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from fleet.target_map import GridSpec
+from msgs.config import param
+
+
+@dataclass(frozen=True, slots=True)
+class FieldConfig:
+    robot_radius: float = param(0.2, "robot body radius", "m", lo=0.01, hi=2.0)
+    safety_margin: float = param(0.1, "clearance kept beyond the robot radius from every obstacle", "m",
+                                 lo=0.0, hi=2.0)
+    target_radius: float = param(0.3, "target body radius (a person: shoulders)", "m", lo=0.0, hi=2.0)
+    comfort_min: float = param(0.5, "inner radius of the comfortable following band", "m", lo=0.0, hi=20.0)
+    comfort_max: float = param(3.0, "outer radius of the comfortable following band", "m", lo=0.1, hi=20.0)
+    comfort_distance: float = param(1.2, "preferred distance to the target: minimum of F_a", "m",
+                                    lo=0.0, hi=20.0)
+    cone_half_angle: float = param(math.radians(60.0), "half angle of the keep-clear cone ahead of the "
+                                   "moving target", "rad", lo=0.0, hi=math.pi)
+    cone_length: float = param(3.5, "length of the keep-clear cone ahead of the moving target", "m",
+                               lo=0.0, hi=20.0)
+    cone_min_speed: float = param(0.1, "target speed above which the cone ahead is kept clear", "m/s",
+                                  lo=0.0, hi=5.0)
+    w_obstacle: float = param(1.0, "F_ro gain: cost w / d at distance d (m) from the closest obstacle", "m",
+                              lo=0.0)
+    w_attract: float = param(1.0, "F_a gain: cost w * (r - comfort_distance)^2", "1/m^2", lo=0.0)
+    w_ally: float = param(1.0, "F_ra gain: cost w * (1/d - 1/ally_radius) near a chosen point", "m", lo=0.0)
+    ally_radius: float = param(2.5, "reach of the ally repulsion F_ra", "m", lo=0.1, hi=20.0)
+    separation: float = param(0.6, "smallest distance between two formation points", "m", lo=0.0, hi=10.0)
+
+    @property
+    def clearance(self) -> float:
+        return self.robot_radius + self.safety_margin
+
+    @property
+    def inner_radius(self) -> float:
+        """Keep-out around the target: the band's inner edge, and never closer than the two bodies + margin."""
+        return max(self.comfort_min, self.target_radius + self.clearance)
+
+
+@dataclass(frozen=True, slots=True)
+class FieldState:
+    """One plan's field. `band_*` arrays describe the comfort-annulus cells, in the order of `band_idx`."""
+
+    grid: GridSpec
+    distance: np.ndarray  # (cells, cells) metres to the closest obstacle, inf without obstacles
+    reachable: np.ndarray  # (cells, cells) bool: free and connected to the target through free space
+    moving: bool  # whether the cone ahead is kept clear
+    band_idx: np.ndarray  # (K,) flat indices
+    band_cost: np.ndarray  # (K,) F_ro + F_a
+    band_admissible: np.ndarray  # (K,) bool
+
+
+class PotentialField:
+    """Static geometry of the field for one grid and config, precomputed once; `evaluate` per plan."""
+
+    def __init__(self, grid: GridSpec, cfg: FieldConfig) -> None:
+        if cfg.comfort_max <= cfg.inner_radius:
+            raise ValueError(f"comfort_max {cfg.comfort_max} m must exceed the keep-out {cfg.inner_radius} m")
+        self.grid = grid
+        self.cfg = cfg
+        x, y = grid.centres()
+        self._r = np.hypot(x, y).ravel()
+        self._in_cone = ((np.abs(np.arctan2(y, x)) <= cfg.cone_half_angle)
+                         & (np.hypot(x, y) <= cfg.cone_length)).ravel()
+        self._outside_keepout = self._r >= cfg.inner_radius
+        self._attract = cfg.w_attract * (self._r - cfg.comfort_distance) ** 2
+        self.band_idx = np.flatnonzero(self._outside_keepout & (self._r <= cfg.comfort_max))
+        # Free cells this close to the target seed the connectivity check: the target stands among them.
+        self._seed_idx = np.flatnonzero(self._r <= cfg.inner_radius + grid.resolution)
+        # A cell centre may lie up to half a diagonal from the obstacle point that marked its neighbour.
+        self._cell_slack = grid.resolution * math.sqrt(0.5)
+
+    def evaluate(self, occupancy: np.ndarray, moving: bool) -> FieldState:
+        obstacle = occupancy > 0.0
+        if obstacle.any():
+            distance = ndimage.distance_transform_edt(~obstacle) * self.grid.resolution
+        else:
+            distance = np.full(obstacle.shape, np.inf)
+        free = distance - self._cell_slack > self.cfg.clearance
+        labels, _ = ndimage.label(free)
+        flat_labels = labels.ravel()
+        seeds = np.unique(flat_labels[self._seed_idx])
+        seeds = seeds[seeds > 0]
+        reachable = np.isin(labels, seeds) if len(seeds) else np.zeros_like(free)
+        idx = self.band_idx
+        admissible = reachable.ravel()[idx] & ~(moving & self._in_cone[idx])
+        return FieldState(self.grid, distance, reachable, moving, idx,
+                          self.obstacle_cost(distance.ravel()[idx]) + self._attract[idx], admissible)
+
+    def obstacle_cost(self, distance: np.ndarray) -> np.ndarray:
+        """F_ro at the given distances (m) from the closest obstacle."""
+        return self.cfg.w_obstacle / np.maximum(distance, 0.5 * self.grid.resolution)
+
+    def ally_cost(self, distance: np.ndarray) -> np.ndarray:
+        """F_ra at the given distances (m) from a chosen point: F_ro's shape, zero from `ally_radius` on."""
+        d = np.maximum(distance, 0.5 * self.grid.resolution)
+        return np.where(d < self.cfg.ally_radius, self.cfg.w_ally * (1.0 / d - 1.0 / self.cfg.ally_radius), 0.0)
+
+    def fallback(self, state: FieldState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(idx, cost, admissible) over every cell outside the keep-out: where to look when the band is full."""
+        idx = np.flatnonzero(self._outside_keepout)
+        admissible = state.reachable.ravel()[idx] & ~(state.moving & self._in_cone[idx])
+        cost = self.obstacle_cost(state.distance.ravel()[idx]) + self._attract[idx]
+        return idx, cost, admissible
+
+    def cost_grid(self, state: FieldState, points: np.ndarray | None = None) -> np.ndarray:
+        """(cells, cells) F = F_ro + F_a (+ F_ra of `points`, target frame) over the whole grid, NaN where a
+        goal may not be placed; for plots."""
+        cost = self.obstacle_cost(state.distance.ravel()) + self._attract
+        if points is not None and len(points):
+            xy = self.grid.flat_to_xy(np.arange(cost.size))
+            for p in np.asarray(points).reshape(-1, 2):
+                cost = cost + self.ally_cost(np.hypot(xy[:, 0] - p[0], xy[:, 1] - p[1]))
+        allowed = state.reachable.ravel() & self._outside_keepout & ~(state.moving & self._in_cone)
+        return np.where(allowed, cost, np.nan).reshape(state.distance.shape)

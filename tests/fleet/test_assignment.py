@@ -1,0 +1,68 @@
+"""Formation points to robots: minimum distance, no crossing paths, hysteresis."""
+
+import itertools
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fleet.assignment import AssignmentConfig, assign, keep_bonus, segments_cross
+
+coords = st.floats(-5.0, 5.0, allow_nan=False, allow_infinity=False)
+point_sets = st.integers(2, 7).flatmap(
+    lambda n: st.tuples(st.lists(st.tuples(coords, coords), min_size=n, max_size=n),
+                        st.lists(st.tuples(coords, coords), min_size=n, max_size=n),
+                        st.lists(st.floats(0.0, 3.0), min_size=n * n, max_size=n * n)))
+
+
+def path_length(robots, points, which):
+    return float(np.hypot(*(points[which] - robots).T).sum())
+
+
+@settings(max_examples=300, deadline=None)
+@given(point_sets)
+def test_no_two_paths_cross_when_swapping_them_would_cost_no_more(data):
+    robots, points, bonus = (np.array(d, dtype=float) for d in data)
+    n = len(robots)
+    # A large arbitrary bonus (as from hysteresis) pulls the matching away from the shortest one.
+    which = assign(robots, points, bonus.reshape(n, n))
+    assert sorted(which) == list(range(n))
+    for i, j in itertools.combinations(range(n), 2):
+        a0, a1, b0, b1 = robots[i], points[which[i]], robots[j], points[which[j]]
+        if segments_cross(a0[None], a1[None], b0[None], b1[None])[0]:
+            kept = np.hypot(*(a1 - a0)) + np.hypot(*(b1 - b0))
+            swapped = np.hypot(*(b1 - a0)) + np.hypot(*(a1 - b0))
+            assert swapped > kept + 1e-9
+
+
+@settings(max_examples=100, deadline=None)
+@given(point_sets)
+def test_without_a_bonus_the_total_distance_is_the_smallest_possible(data):
+    robots, points, _ = (np.array(d, dtype=float) for d in data)
+    which = assign(robots, points)
+    best = min(path_length(robots, points, np.array(p)) for p in itertools.permutations(range(len(robots))))
+    assert path_length(robots, points, which) <= best + 1e-9
+
+
+def test_crossing_paths_from_a_slot_bonus_are_uncrossed():
+    robots = np.array([[0.0, 0.0], [0.0, 1.0]])
+    points = np.array([[2.0, 0.0], [2.0, 1.0]])
+    # Robot 0's last slot is point 1: the bonus alone would make the two paths cross.
+    slots = [points[1], points[0]]
+    which = assign(robots, points, keep_bonus(slots, points, AssignmentConfig(keep_bonus=1.0)))
+    assert list(which) == [0, 1]
+
+
+def test_a_robot_keeps_its_slot_unless_another_is_much_shorter():
+    robots = np.array([[0.0, 0.0], [3.0, 0.0]])
+    points = np.array([[1.4, 1.0], [1.6, -1.0]])
+    slots = [points[1], points[0]]  # the robots hold the far points, their paths do not cross
+    cfg = AssignmentConfig(keep_bonus=0.5, keep_radius=0.3)
+    assert list(assign(robots, points, keep_bonus(slots, points, cfg))) == [1, 0]
+    assert list(assign(robots, points)) == [0, 1]
+
+
+def test_more_robots_than_points_leaves_the_farthest_without_one():
+    robots = np.array([[0.0, 0.0], [10.0, 0.0], [0.5, 0.0]])
+    which = assign(robots, np.array([[1.0, 0.0], [0.0, 1.0]]))
+    assert which[1] == -1 and sorted(which[[0, 2]]) == [0, 1]
