@@ -57,6 +57,8 @@ class MotorDriverConfig:
     heartbeat_timeout: float = param(0.3, "no heartbeat for this long is a fault (3 periods at 10 Hz)", "s",
                                      lo=0.05, hi=5.0)
     max_wheel_speed: float = param(30.0, "commands are clipped to this wheel speed", "rad/s", lo=0.1, hi=500.0)
+    arm_timeout: float = param(1.0, "after (re)arming, an axis must reach closed loop within this time", "s",
+                               lo=0.05, hi=10.0)
     vel_ramp: bool = param(False, "use the ODrive's VEL_RAMP input mode instead of PASSTHROUGH")
     reconnect_interval: float = param(1.0, "time between bus reopen attempts after the bus is lost", "s",
                                       lo=0.05, hi=10.0)

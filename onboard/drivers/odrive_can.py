@@ -1,0 +1,273 @@
+"""Two ODrive axes (left and right wheel) over CANSimple through python-can.
+
+Safety rules: any fault (axis error, heartbeat loss, bus error, failed send, bus lost) latches, drops both axes
+to IDLE and stops all velocity commands until `rearm()`. Only `set_velocity` sends Set_Input_Vel, the message
+that feeds the ODrive's watchdog: when the control loop stops calling it, the axes time out and idle by
+themselves; telemetry (`poll`, `request_estimates`) never feeds it.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+
+from msgs.messages import WheelState
+from onboard.drivers import odrive_protocol as op
+from onboard.drivers.config import MotorDriverConfig
+from onboard.drivers.errors import DeviceUnavailable, ProtocolError
+
+log = logging.getLogger(__name__)
+
+TWO_PI = 2.0 * math.pi
+CAN_ERR_BUSOFF = 0x40  # linux/can/error.h: error-frame class bit for bus-off
+
+
+@dataclass
+class AxisStatus:
+    """What the driver knows about one axis. Raw ODrive units (turns, turns/s), before the wheel sign."""
+
+    name: str
+    node_id: int
+    sign: int
+    state: int = 0
+    error: int = 0
+    position: float = 0.0
+    velocity: float = 0.0
+    heartbeats: int = 0
+    estimates: int = 0
+    last_heartbeat: float = -math.inf  # time.monotonic()
+
+    def state_name(self) -> str:
+        return op.AXIS_STATE.get(self.state, f"STATE_{self.state}")
+
+
+class OdriveCanMotors:
+    def __init__(self, cfg: MotorDriverConfig, clock: Callable[[], float] = time.time):
+        self.cfg = cfg
+        self.clock = clock
+        self.left = AxisStatus("left", cfg.left_node_id, cfg.left_sign)
+        self.right = AxisStatus("right", cfg.right_node_id, cfg.right_sign)
+        self._by_node = {a.node_id: a for a in (self.left, self.right)}
+        self.bus: can.BusABC | None = None
+        self.faults: tuple[str, ...] = ()
+        self.armed = False
+        self.bus_errors = 0
+        self.malformed = 0
+        self._armed_at = 0.0
+        self._opened_at = 0.0
+        self._next_retry = 0.0
+        self._last_stamp = 0.0
+
+    # -- bus --------------------------------------------------------------------------------------------------
+    def open(self) -> None:
+        """Open the CAN channel. Raises DeviceUnavailable if python-can cannot."""
+        kwargs = {}
+        if self.cfg.interface == "slcan":
+            kwargs["sleep_after_open"] = self.cfg.slcan_sleep_after_open
+        try:
+            self.bus = can.Bus(interface=self.cfg.interface, channel=self.cfg.channel, bitrate=self.cfg.bitrate,
+                               **kwargs)
+        except (can.CanError, OSError, ValueError, ImportError) as exc:
+            raise DeviceUnavailable(f"CAN {self.cfg.interface}:{self.cfg.channel}: cannot open: {exc}") from exc
+        self._opened_at = time.monotonic()
+        for axis in (self.left, self.right):
+            axis.last_heartbeat = -math.inf
+        log.info("can=%s channel=%s bitrate=%d event=open", self.cfg.interface, self.cfg.channel, self.cfg.bitrate)
+
+    def close(self) -> None:
+        """Idle both axes and release the bus. Safe to call twice."""
+        if self.bus is not None:
+            self._idle_axes()
+            self._shutdown_bus()
+        self.armed = False
+
+    def _shutdown_bus(self) -> None:
+        bus, self.bus = self.bus, None
+        if bus is not None:
+            try:
+                bus.shutdown()
+            except (can.CanError, OSError):
+                pass
+
+    def __enter__(self):
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _send(self, msg: can.Message) -> bool:
+        if self.bus is None:
+            return False
+        try:
+            self.bus.send(msg, timeout=0.01)
+            return True
+        except (can.CanError, OSError) as exc:
+            # socketcan: ENOBUFS when the tx queue is full (no ack: cable off, bus-off); slcan: port gone.
+            self.bus_errors += 1
+            self._fault(f"bus: send failed: {exc}", idle=False)
+            return False
+
+    # -- faults ----------------------------------------------------------------------------------------------
+    @property
+    def faulted(self) -> bool:
+        return bool(self.faults)
+
+    def _fault(self, reason: str, idle: bool = True) -> None:
+        if reason not in self.faults:
+            log.error("motors event=fault reason=%r", reason)
+            self.faults = (*self.faults, reason)
+        was_armed, self.armed = self.armed, False
+        if idle and was_armed:
+            self._idle_axes()
+
+    def _idle_axes(self) -> None:
+        for axis in (self.left, self.right):
+            if self.bus is None:
+                return
+            try:
+                self.bus.send(op.set_axis_state(axis.node_id, op.STATE_IDLE), timeout=0.01)
+            except (can.CanError, OSError):
+                self.bus_errors += 1
+
+    # -- control path ----------------------------------------------------------------------------------------
+    def rearm(self) -> None:
+        """Clear latched faults and the axes' errors, select velocity control, enter closed loop."""
+        self.faults = ()
+        input_mode = op.INPUT_VEL_RAMP if self.cfg.vel_ramp else op.INPUT_PASSTHROUGH
+        for axis in (self.left, self.right):
+            self._send(op.clear_errors(axis.node_id))
+            self._send(op.set_controller_mode(axis.node_id, op.CONTROL_VELOCITY, input_mode))
+            self._send(op.set_input_vel(axis.node_id, 0.0))
+            self._send(op.set_axis_state(axis.node_id, op.STATE_CLOSED_LOOP))
+        self.armed = not self.faults
+        self._armed_at = time.monotonic()
+        log.info("motors event=arm armed=%s", self.armed)
+
+    arm = rearm
+
+    def set_velocity(self, left: float, right: float) -> bool:
+        """Wheel speeds in rad/s, positive = robot forward. Sent (and the watchdog fed) only while armed."""
+        if not self.armed:
+            return False
+        lim = self.cfg.max_wheel_speed
+        ok = True
+        for axis, w in ((self.left, left), (self.right, right)):
+            w = min(max(w, -lim), lim) if math.isfinite(w) else 0.0
+            ok &= self._send(op.set_input_vel(axis.node_id, axis.sign * w / TWO_PI))
+        return ok
+
+    def idle(self) -> None:
+        """Both axes to IDLE (no torque), disarmed."""
+        self.armed = False
+        self._idle_axes()
+
+    def estop(self) -> None:
+        """ODrive Estop on both axes: they latch ESTOP_REQUESTED; a fault here until rearm()."""
+        for axis in (self.left, self.right):
+            self._send(op.estop(axis.node_id))
+        self._fault("estop requested", idle=False)
+
+    # -- telemetry -------------------------------------------------------------------------------------------
+    def request_estimates(self) -> None:
+        """Ask both axes for encoder estimates now (RTR); does not feed the watchdog."""
+        for axis in (self.left, self.right):
+            self._send(op.request(axis.node_id, op.GET_ENCODER_ESTIMATES))
+
+    def request_heartbeats(self) -> None:
+        for axis in (self.left, self.right):
+            self._send(op.request(axis.node_id, op.HEARTBEAT))
+
+    def poll(self, timeout: float = 0.0) -> WheelState | None:
+        """Process received frames (waiting up to `timeout` for the first), check liveness; the latest
+        WheelState if encoder estimates arrived, else None. Never raises for bus trouble."""
+        if self.bus is None:
+            self._try_reopen(timeout)
+            return None
+        got_estimate = False
+        wait = min(timeout, 0.5)
+        while True:
+            try:
+                msg = self.bus.recv(timeout=wait)
+            except (can.CanError, OSError) as exc:
+                self._fault(f"bus: lost: {exc}", idle=False)
+                self._shutdown_bus()
+                self._next_retry = time.monotonic() + self.cfg.reconnect_interval
+                return None
+            except (ValueError, IndexError) as exc:
+                # python-can's slcan parser lets garbage on the serial line escape as ValueError.
+                self.malformed += 1
+                log.debug("motors event=malformed detail=%r", str(exc))
+                continue
+            if msg is None:
+                break
+            wait = 0.0
+            got_estimate |= self._handle(msg)
+        self._check_liveness()
+        if not got_estimate:
+            return None
+        return self.wheel_state()
+
+    def wheel_state(self) -> WheelState:
+        """Both wheels in SI after the sign: rad, rad/s."""
+        lp, rp = self.left, self.right
+        return WheelState(stamp=self._last_stamp, left_position=lp.sign * lp.position * TWO_PI,
+                          right_position=rp.sign * rp.position * TWO_PI, left_velocity=lp.sign * lp.velocity * TWO_PI,
+                          right_velocity=rp.sign * rp.velocity * TWO_PI)
+
+    def _try_reopen(self, timeout: float) -> None:
+        now = time.monotonic()
+        if now < self._next_retry:
+            time.sleep(max(0.0, min(timeout, self._next_retry - now)))
+            return
+        try:
+            self.open()
+        except DeviceUnavailable as exc:
+            log.debug("motors event=reopen_failed detail=%r", str(exc))
+            self._next_retry = time.monotonic() + self.cfg.reconnect_interval
+
+    def _handle(self, msg: can.Message) -> bool:
+        if msg.is_error_frame:
+            self.bus_errors += 1
+            busoff = bool(msg.arbitration_id & CAN_ERR_BUSOFF)
+            self._fault("bus: bus-off" if busoff else f"bus: error frame {msg.arbitration_id:#x}")
+            return False
+        if msg.is_extended_id or msg.is_remote_frame:
+            return False
+        node, cmd = op.split_id(msg.arbitration_id)
+        axis = self._by_node.get(node)
+        if axis is None:
+            return False
+        try:
+            if cmd == op.HEARTBEAT:
+                hb = op.decode_heartbeat(bytes(msg.data), self.cfg.firmware)
+                axis.state, axis.error = hb.axis_state, hb.axis_error
+                axis.heartbeats += 1
+                axis.last_heartbeat = time.monotonic()
+                if hb.axis_error:
+                    names = "|".join(op.axis_error_names(hb.axis_error, self.cfg.firmware))
+                    self._fault(f"{axis.name}: axis error {names}")
+            elif cmd == op.GET_ENCODER_ESTIMATES:
+                axis.position, axis.velocity = op.decode_encoder_estimates(bytes(msg.data))
+                axis.estimates += 1
+                self._last_stamp = self.clock()
+                return True
+        except ProtocolError as exc:
+            self.malformed += 1
+            log.debug("motors event=malformed axis=%s detail=%r", axis.name, str(exc))
+        return False
+
+    def _check_liveness(self) -> None:
+        now = time.monotonic()
+        for axis in (self.left, self.right):
+            since = now - max(axis.last_heartbeat, self._opened_at)
+            if since > self.cfg.heartbeat_timeout:
+                self._fault(f"{axis.name}: heartbeat lost")
+            if (self.armed and axis.state != op.STATE_CLOSED_LOOP
+                    and now - self._armed_at > self.cfg.arm_timeout):
+                self._fault(f"{axis.name}: not in closed loop ({axis.state_name()})")
