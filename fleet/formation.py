@@ -22,7 +22,7 @@ from msgs.config import param
 
 @dataclass(frozen=True, slots=True)
 class FormationConfig:
-    hold_weight: float = param(0.4, "cost taken off at last plan's formation points (hysteresis)", lo=0.0)
+    hold_weight: float = param(0.6, "cost taken off at last plan's formation points (hysteresis)", lo=0.0)
     hold_radius: float = param(0.5, "the hysteresis bonus falls linearly to zero at this distance", "m",
                                lo=0.01, hi=10.0)
 
