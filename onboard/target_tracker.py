@@ -40,6 +40,10 @@ class TrackerConfig:
     lost_timeout: float = param(3.0, "coasting longer than this reports LOST", "s", lo=0.1, hi=60.0)
     designate_radius: float = param(1.0, "a designation hint picks the nearest candidate within this", "m",
                                     lo=0.05, hi=10.0)
+    max_fit_rms: float = param(0.025, "a cluster whose circle fit leaves a larger RMS residual is not the target",
+                               "m", lo=0.001, hi=1.0)
+    radius_tolerance: float = param(0.035, "a cluster of 6+ returns whose fitted radius differs more is not the "
+                                    "target", "m", lo=0.001, hi=2.0)
     max_speed: float = param(2.0, "velocity estimates are clipped to this speed", "m/s", lo=0.1, hi=20.0)
 
 
@@ -63,6 +67,45 @@ def circle_center(points: np.ndarray, radius: float, sensor: np.ndarray, iterati
         c = c - np.linalg.solve(jtj, jac.T @ res)
     # a fit that wandered off (nearly straight arc, outliers) falls back to the start value
     return c if np.hypot(*(c - centroid)) <= 2.0 * radius else start
+
+
+def robust_circle(points: np.ndarray, radius: float, start: np.ndarray, tol: float,
+                  iterations: int = 6) -> tuple[np.ndarray, int]:
+    """Circle of known radius fitted from `start` (the track's prediction) to the points within `tol` of the
+    current circle only: the target's arc when it touches another object in one merged segment.
+    Returns (centre, number of inliers)."""
+    c = np.asarray(start, dtype=np.float64).copy()
+    n_in = 0
+    for _ in range(iterations):
+        d = points - c
+        dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
+        inl = np.abs(dist - radius) <= max(tol, 0.5 * radius) if _ == 0 else np.abs(dist - radius) <= tol
+        n_in = int(inl.sum())
+        if n_in < 3:
+            return c, n_in
+        jac = -d[inl] / dist[inl, None]
+        c = c - np.linalg.solve(jac.T @ jac + 1e-6 * np.eye(2), jac.T @ (dist[inl] - radius))
+    return c, n_in
+
+
+def free_radius(points: np.ndarray, centre: np.ndarray, iterations: int = 5) -> float:
+    """Radius of the least-squares circle (centre and radius free), started at `centre`."""
+    c = np.asarray(centre, dtype=np.float64).copy()
+    r = float(np.mean(np.hypot(*(points - c).T)))
+    for _ in range(iterations):
+        d = points - c
+        dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
+        jac = np.column_stack([-d / dist[:, None], -np.ones(len(points))])
+        step = np.linalg.solve(jac.T @ jac + 1e-6 * np.eye(3), jac.T @ (dist - r))
+        c, r = c - step[:2], r - step[2]
+    return r
+
+
+def fit_rms(points: np.ndarray, centre: np.ndarray, radius: float) -> float:
+    """RMS distance of the points from the circle; 0 for fewer than 3 points (nothing to check)."""
+    if len(points) < 3:
+        return 0.0
+    return float(np.sqrt(np.mean((np.hypot(*(points - centre).T) - radius) ** 2)))
 
 
 class TargetTracker:
@@ -117,11 +160,36 @@ class TargetTracker:
             self.kf.x[2:] *= self.cfg.max_speed / speed
 
     def candidates(self, clusters: list[Cluster], sensor: np.ndarray) -> np.ndarray:
-        """(M, 2) fitted centres of the clusters whose size fits the target."""
+        """(M, 2) fitted centres of the clusters that look like the target: the right size, and a circle of the
+        target's radius fits them (RMS residual <= max_fit_rms). With a track, a cluster that fails (the target
+        touching a pedestrian or a wall merges into one segment) is tried again on its points near the
+        prediction alone."""
         c = self.cfg
-        fits = [circle_center(k.points, c.target_radius, sensor) for k in clusters
-                if len(k.points) >= c.min_points and c.min_width <= k.width <= c.max_width]
-        return np.array(fits).reshape(-1, 2)
+        pred = None if self.kf is None else self.kf.x[:2]
+        ref, reach = (pred, c.max_jump) if pred is not None else (self.hint, c.designate_radius)
+        out = []
+        if ref is None:
+            return np.zeros((0, 2))
+        for k in clusters:
+            pts = k.points
+            # only clusters that could pass the gate are worth a fit (a scan holds tens of clusters)
+            if np.hypot(*(pts - ref).T).min() > c.target_radius + reach:
+                continue
+            sized = len(pts) >= c.min_points and c.min_width <= k.width <= c.max_width
+            centre = circle_center(pts, c.target_radius, sensor) if sized else None
+            if centre is not None and fit_rms(pts, centre, c.target_radius) <= c.max_fit_rms:
+                # enough of the arc to measure its radius: an object of another size is not the target
+                if len(pts) < 6 or abs(free_radius(pts, centre) - c.target_radius) <= c.radius_tolerance:
+                    out.append(centre)
+                continue
+            if pred is None:
+                continue
+            centre, _ = robust_circle(pts, c.target_radius, pred, 3.0 * c.measurement_std)
+            arc = pts[np.abs(np.hypot(*(pts - centre).T) - c.target_radius) <= 3.0 * c.measurement_std]
+            if (len(arc) >= max(3, c.min_points) and fit_rms(arc, centre, c.target_radius) <= c.max_fit_rms
+                    and (len(arc) < 6 or abs(free_radius(arc, centre) - c.target_radius) <= c.radius_tolerance)):
+                out.append(centre)
+        return np.array(out).reshape(-1, 2)
 
     def step(self, clusters: list[Cluster], sensor: np.ndarray, stamp: float) -> TargetEstimate | None:
         """One scan: clusters and the lidar position, both in the odom frame, at the scan's stamp."""
