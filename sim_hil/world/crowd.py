@@ -31,19 +31,31 @@ class SocialForceParams:
     projection_iterations: int = 3
 
 
-def _closest_on_segments(pos: np.ndarray, segments: np.ndarray) -> np.ndarray:
-    """(B, A, 2), (B, S, 4) -> (B, A, S, 2) vector from the closest segment point to each agent."""
-    a = segments[:, None, :, 0:2]
-    d = segments[:, None, :, 2:4] - a
-    rel = pos[:, :, None, :] - a
-    t = np.clip(np.sum(rel * d, axis=-1) / np.maximum(np.sum(d * d, axis=-1), 1e-12), 0.0, 1.0)
-    return rel - t[..., None] * d
+def _wall_vectors(px: np.ndarray, py: np.ndarray, segments: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Agents (B, A) x and y, segments (B, S, 4) -> (B, A, S) x, y of the vector from each segment's closest
+    point to each agent, and its length. Component-wise: reductions over a trailing axis of 2 are slow."""
+    ax, ay = segments[:, None, :, 0], segments[:, None, :, 1]
+    dx, dy = segments[:, None, :, 2] - ax, segments[:, None, :, 3] - ay
+    rx, ry = px[:, :, None] - ax, py[:, :, None] - ay
+    t = np.clip((rx * dx + ry * dy) / np.maximum(dx * dx + dy * dy, 1e-12), 0.0, 1.0)
+    cx, cy = rx - t * dx, ry - t * dy
+    return cx, cy, np.sqrt(cx * cx + cy * cy)
 
 
-def _anisotropic(n_from_other: np.ndarray, heading: np.ndarray, lam: float) -> np.ndarray:
-    # w = lam + (1 - lam) (1 + cos phi) / 2, phi between the agent's heading and the direction to the other.
-    cos_phi = -np.sum(n_from_other * heading[:, :, None, :], axis=-1)
-    return lam + (1.0 - lam) * 0.5 * (1.0 + cos_phi)
+def _circle_vectors(px, py, cxs, cys):
+    """(B, A) agents, (B, K) centres -> (B, A, K) x, y from each centre to each agent, and its length."""
+    rx, ry = px[:, :, None] - cxs[:, None, :], py[:, :, None] - cys[:, None, :]
+    return rx, ry, np.sqrt(rx * rx + ry * ry)
+
+
+def _repulsion(rx, ry, d, gap, strength, reach, weight, hx, hy, lam):
+    """Sum over the last axis of strength * exp(-gap / reach) along the unit vector (rx, ry) / d, with the
+    anisotropic weight lam + (1 - lam) (1 + cos phi) / 2 (phi: heading vs direction to the other)."""
+    inv = 1.0 / np.maximum(d, 1e-9)
+    nx, ny = rx * inv, ry * inv
+    cos_phi = -(nx * hx[..., None] + ny * hy[..., None])
+    mag = weight * strength * np.exp(-gap / reach) * (lam + (1.0 - lam) * 0.5 * (1.0 + cos_phi))
+    return np.sum(mag * nx, axis=-1), np.sum(mag * ny, axis=-1)
 
 
 def social_force_step(pos: np.ndarray, vel: np.ndarray, goal: np.ndarray, v_pref: np.ndarray, radius: np.ndarray,
@@ -51,75 +63,79 @@ def social_force_step(pos: np.ndarray, vel: np.ndarray, goal: np.ndarray, v_pref
                       p: SocialForceParams = SocialForceParams()) -> tuple[np.ndarray, np.ndarray]:
     """One step: (B, A, 2) positions and velocities -> new positions and velocities. Speeds stay <= v_pref."""
     active = radius > 0
-    to_goal = goal - pos
-    dist_goal = np.linalg.norm(to_goal, axis=-1)
-    e_goal = to_goal / np.maximum(dist_goal, 1e-9)[..., None]
-    desired_speed = v_pref * np.clip(dist_goal / p.arrive_distance, 0.0, 1.0)
-    force = (desired_speed[..., None] * e_goal - vel) / p.tau
+    px, py = pos[..., 0], pos[..., 1]
+    vx, vy = vel[..., 0], vel[..., 1]
+    gx, gy = goal[..., 0] - px, goal[..., 1] - py
+    dist_goal = np.sqrt(gx * gx + gy * gy)
+    inv_goal = 1.0 / np.maximum(dist_goal, 1e-9)
+    ex, ey = gx * inv_goal, gy * inv_goal
+    desired = v_pref * np.clip(dist_goal / p.arrive_distance, 0.0, 1.0)
+    fx = (desired * ex - vx) / p.tau
+    fy = (desired * ey - vy) / p.tau
 
-    speed = np.linalg.norm(vel, axis=-1)
-    heading = np.where((speed > 1e-6)[..., None], vel / np.maximum(speed, 1e-9)[..., None], e_goal)
+    speed = np.sqrt(vx * vx + vy * vy)
+    moving = speed > 1e-6
+    inv_speed = 1.0 / np.maximum(speed, 1e-9)
+    hx = np.where(moving, vx * inv_speed, ex)
+    hy = np.where(moving, vy * inv_speed, ey)
 
     # Agent-agent repulsion, exponential in the gap between the bodies.
-    rel = pos[:, :, None, :] - pos[:, None, :, :]
-    d = np.linalg.norm(rel, axis=-1)
-    n = rel / np.maximum(d, 1e-9)[..., None]
-    gap = d - (radius[:, :, None] + radius[:, None, :])
+    rx, ry, d = _circle_vectors(px, py, px, py)
     pair = active[:, :, None] & active[:, None, :] & ~np.eye(pos.shape[1], dtype=bool)[None]
-    mag = np.where(pair, p.agent_strength * np.exp(-gap / p.agent_range), 0.0)
-    mag *= _anisotropic(n, heading, p.anisotropy)
-    force += np.sum(mag[..., None] * n, axis=2)
+    gap = d - (radius[:, :, None] + radius[:, None, :])
+    ax_, ay_ = _repulsion(rx, ry, d, gap, p.agent_strength, p.agent_range, pair, hx, hy, p.anisotropy)
+    fx, fy = fx + ax_, fy + ay_
 
     # Circles: static pillars and robot bodies, same law as agents.
     circles = np.concatenate([pillars, bodies], axis=1)
     if circles.shape[1]:
-        rel_c = pos[:, :, None, :] - circles[:, None, :, 0:2]
-        d_c = np.linalg.norm(rel_c, axis=-1)
-        n_c = rel_c / np.maximum(d_c, 1e-9)[..., None]
-        gap_c = d_c - circles[:, None, :, 2] - radius[:, :, None]
-        mag_c = np.where(circles[:, None, :, 2] > 0, p.agent_strength * np.exp(-gap_c / p.agent_range), 0.0)
-        mag_c *= _anisotropic(n_c, heading, p.anisotropy)
-        force += np.sum(mag_c[..., None] * n_c, axis=2)
+        rx, ry, d = _circle_vectors(px, py, circles[..., 0], circles[..., 1])
+        gap = d - circles[:, None, :, 2] - radius[:, :, None]
+        cx_, cy_ = _repulsion(rx, ry, d, gap, p.agent_strength, p.agent_range, circles[:, None, :, 2] > 0,
+                              hx, hy, p.anisotropy)
+        fx, fy = fx + cx_, fy + cy_
 
-    # Walls: from the closest point of every segment.
+    # Walls: from the closest point of every segment, isotropic.
     if segments.shape[1]:
-        rel_w = _closest_on_segments(pos, segments)
-        d_w = np.linalg.norm(rel_w, axis=-1)
-        n_w = rel_w / np.maximum(d_w, 1e-9)[..., None]
-        mag_w = p.wall_strength * np.exp(-(d_w - radius[:, :, None]) / p.wall_range)
-        force += np.sum(mag_w[..., None] * n_w, axis=2)
+        rx, ry, d = _wall_vectors(px, py, segments)
+        mag = p.wall_strength * np.exp(-(d - radius[:, :, None]) / p.wall_range) / np.maximum(d, 1e-9)
+        fx, fy = fx + np.sum(mag * rx, axis=-1), fy + np.sum(mag * ry, axis=-1)
 
-    accel = np.linalg.norm(force, axis=-1)
-    force *= (np.minimum(1.0, p.accel_max / np.maximum(accel, 1e-9)))[..., None]
-    new_vel = vel + force * dt
-    new_speed = np.linalg.norm(new_vel, axis=-1)
-    new_vel *= np.minimum(1.0, v_pref / np.maximum(new_speed, 1e-9))[..., None]
-    new_vel[~active] = 0.0
-    new_pos = pos + new_vel * dt
-    new_pos = _project(new_pos, radius, active, segments, pillars, p.projection_iterations)
+    accel = np.sqrt(fx * fx + fy * fy)
+    scale = np.minimum(1.0, p.accel_max / np.maximum(accel, 1e-9))
+    nvx, nvy = vx + fx * scale * dt, vy + fy * scale * dt
+    new_speed = np.sqrt(nvx * nvx + nvy * nvy)
+    scale = np.where(active, np.minimum(1.0, v_pref / np.maximum(new_speed, 1e-9)), 0.0)
+    nvx, nvy = nvx * scale, nvy * scale
+    nx, ny = _project(px + nvx * dt, py + nvy * dt, radius, active, segments, pillars, p.projection_iterations)
+    new_pos = np.stack([nx, ny], axis=-1)
     # The velocity is what the agent actually did, projection included.
     return new_pos, np.where(active[..., None], (new_pos - pos) / dt, 0.0)
 
 
-def _project(pos, radius, active, segments, pillars, iterations) -> np.ndarray:
-    """Separate overlapping agents and push agents out of walls and static pillars (robots excluded)."""
-    pair = active[:, :, None] & active[:, None, :] & ~np.eye(pos.shape[1], dtype=bool)[None]
+def _project(px, py, radius, active, segments, pillars, iterations):
+    """Separate overlapping agents (a few Jacobi sweeps, half the overlap each), then push agents out of walls
+    and static pillars (robots excluded). Walls last: an agent never ends inside static geometry."""
+    pair = active[:, :, None] & active[:, None, :] & ~np.eye(px.shape[1], dtype=bool)[None]
+    reach = radius[:, :, None] + radius[:, None, :]
     for _ in range(iterations):
-        rel = pos[:, :, None, :] - pos[:, None, :, :]
-        d = np.linalg.norm(rel, axis=-1)
-        # Half the overlap each, plus a hair so that touching bodies end apart.
-        overlap = np.maximum(np.where(pair, radius[:, :, None] + radius[:, None, :] - d, 0.0), 0.0)
-        push = np.where(overlap > 0, 0.5 * overlap + 5e-4, 0.0)
-        rel_w = _closest_on_segments(pos, segments)
-        d_w = np.linalg.norm(rel_w, axis=-1)
-        push_w = np.where(active[:, :, None], np.maximum(radius[:, :, None] + 1e-3 - d_w, 0.0), 0.0)
-        rel_c = pos[:, :, None, :] - pillars[:, None, :, 0:2]
-        d_c = np.linalg.norm(rel_c, axis=-1)
-        push_c = np.where(active[:, :, None] & (pillars[:, None, :, 2] > 0),
-                          np.maximum(pillars[:, None, :, 2] + radius[:, :, None] + 1e-3 - d_c, 0.0), 0.0)
-        if not (push.any() or push_w.any() or push_c.any()):
+        rx, ry, d = _circle_vectors(px, py, px, py)
+        overlap = np.where(pair, reach - d, 0.0)
+        if not (overlap > 0).any():
             break
-        pos = pos + np.sum(push[..., None] * rel / np.maximum(d, 1e-9)[..., None], axis=2)
-        pos = pos + np.sum(push_w[..., None] * rel_w / np.maximum(d_w, 1e-9)[..., None], axis=2)
-        pos = pos + np.sum(push_c[..., None] * rel_c / np.maximum(d_c, 1e-9)[..., None], axis=2)
-    return pos
+        # Plus a hair, so that bodies pushed apart end apart.
+        push = np.where(overlap > 0, 0.5 * overlap + 5e-4, 0.0) / np.maximum(d, 1e-9)
+        px = px + np.sum(push * rx, axis=-1)
+        py = py + np.sum(push * ry, axis=-1)
+    if pillars.shape[1]:
+        rx, ry, d = _circle_vectors(px, py, pillars[..., 0], pillars[..., 1])
+        need = pillars[:, None, :, 2] + radius[:, :, None] + 1e-3
+        push = np.where(active[:, :, None] & (pillars[:, None, :, 2] > 0), np.maximum(need - d, 0.0), 0.0)
+        push /= np.maximum(d, 1e-9)
+        px, py = px + np.sum(push * rx, axis=-1), py + np.sum(push * ry, axis=-1)
+    if segments.shape[1]:
+        rx, ry, d = _wall_vectors(px, py, segments)
+        push = np.where(active[:, :, None], np.maximum(radius[:, :, None] + 1e-3 - d, 0.0), 0.0)
+        push /= np.maximum(d, 1e-9)
+        px, py = px + np.sum(push * rx, axis=-1), py + np.sum(push * ry, axis=-1)
+    return px, py

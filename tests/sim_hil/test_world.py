@@ -1,0 +1,214 @@
+"""The world as a whole: collisions at the right step, determinism, sensors, crowd safety."""
+
+import math
+
+import numpy as np
+import pytest
+
+from msgs.geometry import Pose2D
+from sim_hil.scenarios import load_scenario, parse_scenario
+from sim_hil.world import KINDS, BatchWorld, EncoderSpec, LidarSpec, RobotSpec, World
+
+QUIET_LIDAR = LidarSpec(noise_std=0.0, dropout_prob=0.0)
+EXACT = RobotSpec(lidar=QUIET_LIDAR, encoders=EncoderSpec(noise_std=0.0, slip_std=0.0, radius_error_std=0.0))
+
+
+def scene(**extra):
+    data = {
+        "bounds": [-10, -10, 10, 10],
+        "shapes": [{"type": "segment", "points": [[2.0, -5.0], [2.0, 5.0]]}],
+        "robots": [{"pose": [0.0, 0.0, 0.0]}],
+        "target": {"start": [-6.0, 6.0, 0.0], "speed": 0.0},
+    }
+    data.update(extra)
+    return parse_scenario(data)
+
+
+def test_robot_driven_into_a_wall_collides_at_the_hand_computed_step():
+    # a_max = 1 m/s^2, dt = 0.1: v = 0.1, 0.2, ... 0.7 m/s then 0.7; x after k steps = 0.28 + 0.07 (k - 7).
+    # The body (r = 0.2) touches the wall at x = 2 once x > 1.8: x_28 = 1.75, x_29 = 1.82, so step 29.
+    w = World(scene(), seed=0, robot_spec=EXACT)
+    first = None
+    for k in range(1, 40):
+        info = w.step([[0.7, 0.0]])
+        if info.collided[0] and first is None:
+            first = k
+            assert info.collision_kinds == [(0, "obstacle")]
+            assert w.robot_poses[0, 0] == pytest.approx(1.75, abs=1e-9)  # put back where the step began
+            assert w.robot_velocities[0, 0] == 0.0
+    assert first == 29
+
+
+def test_collisions_with_pedestrian_robot_and_target_have_their_kind():
+    robots = [{"pose": [0.0, 0.0, 0.0]}, {"pose": [0.0, 3.0, 0.0]}, {"pose": [0.0, 6.0, 0.0]},
+              {"pose": [2.0, 6.0, math.pi]}]
+    peds = {"count": 1, "spawn_regions": [[1.0, -0.05, 1.01, 0.05]], "speed": [0.0, 0.0], "radius": 0.25}
+    sc = scene(shapes=[], robots=robots, pedestrians=peds, target={"start": [1.0, 3.0, 0.0], "speed": 0.0})
+    w = World(sc, seed=0, robot_spec=EXACT)
+    seen = set()
+    for _ in range(30):
+        seen |= set(w.step(np.tile([0.5, 0.0], (4, 1))).collision_kinds)
+    assert seen == {(0, "pedestrian"), (1, "target"), (2, "robot"), (3, "robot")}
+
+
+def test_scripted_robot_coming_head_on_is_a_robot_collision():
+    sc = scene(shapes=[], scripted_robots=[{"start": [4.0, 0.0], "waypoints": [[-4.0, 0.0]], "speed": 0.5}])
+    w = World(sc, seed=0, robot_spec=EXACT)
+    kinds = [w.step([[0.0, 0.0]]).collision_kinds for _ in range(90)]
+    first = next(k for k, c in enumerate(kinds, 1) if c)
+    # The robot stands still; the mover comes 0.05 m per step from 4 m: contact once 4 - 0.05 k < 0.4.
+    assert kinds[first - 1] == [(0, "robot")]
+    assert first * 0.05 > 3.6 - 1e-9 and (first - 1) * 0.05 <= 3.6 + 1e-9
+
+
+def run_episode(name, seed, steps=80, n_robots=3):
+    w = World(load_scenario(name), seed=seed, n_robots=n_robots)
+    rng = np.random.default_rng(123)
+    out = []
+    for _ in range(steps):
+        cmd = np.column_stack([rng.uniform(0, 0.7, n_robots), rng.uniform(-1.5, 1.5, n_robots)])
+        info = w.step(cmd)
+        ws = w.wheel_state(1)
+        out.append((w.robot_poses, w.target_pose, w.pedestrian_positions, w.scan_ranges().copy(), info.kinds,
+                    np.array([ws.left_position, ws.right_position, ws.left_velocity, ws.right_velocity])))
+    return out
+
+
+def test_same_seed_gives_the_same_episode_bit_for_bit():
+    a, b = run_episode("crowd", 3), run_episode("crowd", 3)
+    for row_a, row_b in zip(a, b, strict=True):
+        for x, y in zip(row_a, row_b, strict=True):
+            assert np.array_equal(x, y)
+    c = run_episode("crowd", 4)
+    assert not np.array_equal(a[-1][2], c[-1][2])  # another seed, another crowd
+
+
+def test_reading_sensors_does_not_change_the_world():
+    sc = load_scenario("crowd")
+    w1, w2 = World(sc, seed=5), World(sc, seed=5)
+    for _ in range(40):
+        w1.step(np.tile([0.3, 0.2], (3, 1)))
+        w2.step(np.tile([0.3, 0.2], (3, 1)))
+        w1.scan(0)
+    assert np.array_equal(w1.pedestrian_positions, w2.pedestrian_positions)
+    assert np.array_equal(w1.robot_poses, w2.robot_poses)
+
+
+def test_batch_world_steps_each_world_like_a_single_world():
+    sc = load_scenario("crossing")
+    single = World(sc, seed=9)
+    batch = BatchWorld([sc, load_scenario("crowd")], seed=9, n_robots=1)
+    for k in range(50):
+        cmd = np.array([[0.6, 0.3 * math.sin(k / 5)]])
+        single.step(cmd)
+        batch.step(np.stack([cmd, cmd]))
+    np.testing.assert_allclose(batch.robot_poses[0], single.robot_poses, atol=1e-9)
+    np.testing.assert_allclose(batch.target_pose[0], single.target_pose, atol=1e-9)
+    assert batch.scan_ranges().shape == (2, 1, 360)
+
+
+def test_lidar_reads_a_wall_and_the_target_at_their_distance_from_the_mount():
+    sc = scene(target={"start": [0.0, -1.5, 0.0], "speed": 0.0})
+    w = World(sc, seed=0, robot_spec=EXACT)
+    scan = w.scan(0)
+    mount_x = EXACT.lidar.mount.x
+    angles = scan.angles()
+    ahead = int(np.argmin(np.abs(angles)))
+    right = int(np.argmin(np.abs(angles + math.pi / 2)))
+    assert scan.ranges[ahead] == pytest.approx(2.0 - mount_x, abs=1e-3)
+    # The target (r = 0.25) at (0, -1.5); the beam straight down from the mount at x = 0.05 enters its circle
+    # at y = -1.5 + sqrt(r^2 - 0.05^2); the nearest return anywhere is the centre distance minus r.
+    assert scan.ranges[right] == pytest.approx(1.5 - math.sqrt(0.25**2 - mount_x**2), abs=1e-3)
+    assert float(np.min(scan.ranges[right - 5:right + 6])) == pytest.approx(math.hypot(1.5, mount_x) - 0.25,
+                                                                           abs=1e-3)
+    assert scan.frame_id == "laser" and scan.stamp == w.time and len(scan.ranges) == 360
+
+
+def test_lidar_noise_and_dropouts_follow_the_spec():
+    spec = RobotSpec(lidar=LidarSpec(noise_std=0.02, dropout_prob=0.1))
+    sc = scene(shapes=[{"type": "circle", "center": [0.0, 0.0], "radius": 3.0, "wall": True}])
+    w = World(sc, seed=1, robot_spec=spec)
+    r = w.scan_ranges()[0]
+    assert 0.05 < np.isinf(r).mean() < 0.15
+    truth = World(sc, seed=1, robot_spec=EXACT).scan_ranges()[0]
+    err = (r - truth)[np.isfinite(r)]
+    assert 0.015 < err.std() < 0.025 and abs(err.mean()) < 0.005
+
+
+def test_sector_lidar_does_not_see_behind():
+    spec = RobotSpec(lidar=LidarSpec(fov=math.pi / 2, beams=91, noise_std=0.0, dropout_prob=0.0))
+    sc = scene(shapes=[{"type": "segment", "points": [[-2.0, -5.0], [-2.0, 5.0]]}])
+    scan = World(sc, seed=0, robot_spec=spec).scan(0)
+    assert scan.angle_min == pytest.approx(-math.pi / 4) and scan.angle_max == pytest.approx(math.pi / 4)
+    assert np.all(np.isinf(scan.ranges))
+
+
+def odometry(world, steps, cmd):
+    """Dead reckoning from the wheel encoders with the nominal radius and track."""
+    spec = world.robot_spec
+    x, y, th = world.robot_poses[0]
+    last = world.wheel_state(0)
+    for _ in range(steps):
+        world.step([cmd])
+        ws = world.wheel_state(0)
+        dl = (ws.left_position - last.left_position) * spec.wheel_radius
+        dr = (ws.right_position - last.right_position) * spec.wheel_radius
+        last = ws
+        ds, dth = 0.5 * (dl + dr), (dr - dl) / spec.track_width
+        x, y, th = x + ds * math.cos(th + 0.5 * dth), y + ds * math.sin(th + 0.5 * dth), th + dth
+    return np.array([x, y]), world.robot_poses[0, :2]
+
+
+def test_ideal_encoders_reproduce_the_true_path_and_noisy_ones_drift():
+    sc = scene(shapes=[])
+    est, truth = odometry(World(sc, seed=0, robot_spec=EXACT), 100, [0.5, 0.3])
+    assert np.linalg.norm(est - truth) < 1e-3  # exact arcs vs midpoint odometry: sub-mm
+    est, truth = odometry(World(sc, seed=0), 100, [0.5, 0.3])
+    drift = np.linalg.norm(est - truth)
+    assert 1e-3 < drift < 0.5  # a few cm over ~5 m: drifts, as a real robot's does
+
+
+def test_pedestrians_and_target_never_overlap_each_other_or_walls():
+    w = World(load_scenario("crowd"), seed=2)
+    for _ in range(200):
+        w.step(np.zeros((3, 2)))
+        pos = np.vstack([w.pedestrian_positions, w.target_pose[None, :2]])
+        rad = np.append(w.pedestrian_radius, w.target_radius)
+        d = np.linalg.norm(pos[:, None] - pos[None], axis=-1) + np.eye(len(pos)) * 1e9
+        assert np.all(d >= rad[:, None] + rad[None] - 1e-6)
+        assert np.all(w.static_distance(pos) >= rad - 1e-6)
+        assert np.linalg.norm(w.target_velocity) <= 0.4 + 1e-9
+
+
+def test_pedestrians_walk_and_the_target_follows_its_route():
+    w = World(load_scenario("passing"), seed=0)
+    start_peds = w.robot_poses.copy()
+    for _ in range(100):
+        w.step(np.zeros((1, 2)))
+    assert w.target_pose[0] > 6.0 + 0.25 * 10.0  # walked forward at ~0.3 m/s for 10 s
+    assert abs(w.target_pose[2]) < 0.3  # facing +x, along its route
+    assert np.array_equal(w.robot_poses, start_peds)  # zero command: the robot stays put
+
+
+def test_line_of_sight_is_blocked_by_walls_and_pedestrians():
+    peds = {"count": 1, "spawn_regions": [[-3.01, -0.01, -3.0, 0.0]], "speed": [0.0, 0.0]}
+    w = World(scene(pedestrians=peds), seed=0)
+    assert not w.line_of_sight((0.0, 0.0), (4.0, 0.0))  # the wall at x = 2
+    assert not w.line_of_sight((0.0, 0.0), (-6.0, 0.0))  # the pedestrian at x = -3
+    assert w.line_of_sight((0.0, 0.0), (1.0, 3.0))
+
+
+def test_extra_robots_spawn_clear_of_walls_target_and_each_other():
+    for name in ("passing", "corridor", "circle"):
+        w = World(load_scenario(name), seed=0, n_robots=4)
+        xy = w.robot_poses[:, :2]
+        r = w.robot_spec.radius
+        assert np.all(w.static_distance(xy) > r)
+        d = np.linalg.norm(xy[:, None] - xy[None], axis=-1) + np.eye(4) * 1e9
+        assert d.min() > 2 * r
+        assert np.all(np.linalg.norm(xy - w.target_pose[:2], axis=1) > r + w.target_radius)
+
+
+def test_kinds_order_is_the_documented_one():
+    assert KINDS == ("obstacle", "pedestrian", "robot", "target")
+    assert isinstance(EXACT.lidar.mount, Pose2D)
