@@ -34,6 +34,7 @@ class LidarDriver(ABC):
         self.last_error = ""
         self.disconnects = 0
         self.reconnects = 0
+        self.lost_at = -1.0  # time.monotonic() of the last loss
         self._port: serial.SerialBase | None = None
         self._streaming = False
         self._last_rx = 0.0
@@ -41,6 +42,7 @@ class LidarDriver(ABC):
         self._pending: deque[LaserScan] = deque()
         lo, hi = cfg.range_limits
         self._assembler = RevolutionAssembler(cfg.beams, lo, hi)
+        self._reset_parser()
 
     # -- what a protocol module writes ------------------------------------------------------------------
     @abstractmethod
@@ -81,6 +83,7 @@ class LidarDriver(ABC):
         self.status = "disconnected"
         self.last_error = reason
         self.disconnects += 1
+        self.lost_at = time.monotonic()
         self._close_port()
         self._next_retry = time.monotonic() + self.cfg.reconnect_interval
 
@@ -103,7 +106,8 @@ class LidarDriver(ABC):
 
     def read_scan(self, timeout: float = 0.5) -> LaserScan | None:
         """The next full revolution, or None if none completed within `timeout` seconds (device lost, stalled,
-        still reconnecting: see `status` and `last_error`). Never raises for device trouble."""
+        still reconnecting: see `status` and `last_error`; a loss returns None at once). Never raises for
+        device trouble."""
         deadline = time.monotonic() + timeout
         while True:
             if self._pending:
@@ -128,15 +132,16 @@ class LidarDriver(ABC):
                 data = self._port.read(max(1, self._port.in_waiting))
             except PORT_ERRORS as exc:
                 self._lost(f"read failed: {exc}")
-                continue
+                return None  # tell the caller now; reconnecting starts with the next call
             except DriverError as exc:
                 self._lost(f"start failed: {exc}")
-                continue
+                return None
             if data:
                 self._last_rx = time.monotonic()
                 self._pending.extend(self._handle(data, self.clock()))
             elif time.monotonic() - self._last_rx > self.cfg.stall_timeout:
                 self._lost(f"no data for {self.cfg.stall_timeout:.2f} s")
+                return None
 
     # -- helpers for protocol modules --------------------------------------------------------------------
     def _read_exact(self, port: serial.SerialBase, n: int, timeout: float) -> bytes:

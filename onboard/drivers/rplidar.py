@@ -11,7 +11,7 @@ import serial
 
 from msgs.messages import LaserScan
 from onboard.drivers import rplidar_protocol as rp
-from onboard.drivers.errors import DeviceFault, ProtocolError
+from onboard.drivers.errors import ProtocolError
 from onboard.drivers.lidar_base import PORT_ERRORS, LidarDriver
 
 log = logging.getLogger(__name__)
