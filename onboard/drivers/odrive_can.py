@@ -24,7 +24,10 @@ from onboard.drivers.errors import DeviceUnavailable, ProtocolError
 log = logging.getLogger(__name__)
 
 TWO_PI = 2.0 * math.pi
-CAN_ERR_BUSOFF = 0x40  # linux/can/error.h: error-frame class bit for bus-off
+CAN_ERR_BUSOFF = 0x40
+# python-can's slcan returns None for the adapter's 'z' transmit acknowledgements, so one empty read does not
+# mean the queue is drained: stop after a few in a row.
+DRAIN_EMPTY_READS = 4  # linux/can/error.h: error-frame class bit for bus-off
 
 
 @dataclass
@@ -191,7 +194,8 @@ class OdriveCanMotors:
             return None
         got_estimate = False
         wait = min(timeout, 0.5)
-        while True:
+        empty = 0
+        while empty < DRAIN_EMPTY_READS:
             try:
                 msg = self.bus.recv(timeout=wait)
             except (can.CanError, OSError) as exc:
@@ -204,9 +208,11 @@ class OdriveCanMotors:
                 self.malformed += 1
                 log.debug("motors event=malformed detail=%r", str(exc))
                 continue
-            if msg is None:
-                break
             wait = 0.0
+            if msg is None:
+                empty += 1
+                continue
+            empty = 0
             got_estimate |= self._handle(msg)
         self._check_liveness()
         if not got_estimate:

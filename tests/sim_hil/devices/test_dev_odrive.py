@@ -1,0 +1,169 @@
+"""The ODrive driver against the emulated pair: over an slcan adapter on a pty and on python-can's virtual bus."""
+
+import errno
+import math
+import time
+import uuid
+
+import can
+import pytest
+
+from onboard.drivers.config import MotorDriverConfig
+from onboard.drivers.odrive_can import OdriveCanMotors
+from sim_hil.devices.odrive_emulator import OdrivePair, VirtualBusOdrive
+from sim_hil.devices.slcan_adapter import SlcanOdrive
+
+
+class Rig:
+    """Driver + emulator over one transport, closed together."""
+
+    def __init__(self, transport: str, firmware: str = "0.5", **pair_kw):
+        self.pair = OdrivePair(firmware=firmware, **pair_kw)
+        if transport == "slcan":
+            self.emu = SlcanOdrive(self.pair)
+            self.emu.start()
+            self.cfg = MotorDriverConfig(interface="slcan", channel=self.emu.path, firmware=firmware)
+        else:
+            channel = f"odrive-{uuid.uuid4().hex[:8]}"
+            self.emu = VirtualBusOdrive(self.pair, channel).start()
+            self.cfg = MotorDriverConfig(interface="virtual", channel=channel, firmware=firmware)
+        self.motors = OdriveCanMotors(self.cfg)
+        self.motors.open()
+
+    def drive(self, left, right, seconds):
+        ws = None
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.motors.set_velocity(left, right)
+            ws = self.motors.poll(timeout=0.01) or ws
+        return ws
+
+    def close(self):
+        self.motors.close()
+        self.emu.stop()
+
+
+@pytest.fixture(params=["slcan", "virtual"])
+def rig(request):
+    r = Rig(request.param)
+    yield r
+    r.close()
+
+
+def test_wheel_states_follow_the_commanded_motion(rig):
+    rig.motors.poll(0.2)
+    rig.motors.rearm()
+    ws = rig.drive(2 * math.pi, -math.pi, 1.0)  # left 1 turn/s forward, right 0.5 turn/s backward
+    assert not rig.motors.faults
+    assert ws.left_velocity == pytest.approx(2 * math.pi, abs=1e-3)
+    assert ws.right_velocity == pytest.approx(-math.pi, abs=1e-3)
+    # The right wheel is mounted mirrored (sign -1): its motor turns the other way.
+    assert rig.pair.wheel(1)[1] == pytest.approx(0.5, abs=1e-4)
+    # Positions integrate the motion: accel limit 10 turn/s^2 => 0.05 turn lost reaching 1 turn/s.
+    left_turns = rig.pair.wheel(0)[0]
+    assert ws.left_position == pytest.approx(2 * math.pi * left_turns, abs=2 * math.pi * 0.02)
+    assert 0.8 < left_turns < 1.2
+
+
+def test_lost_heartbeat_is_a_fault_within_three_periods_and_idles_the_axes(rig):
+    rig.motors.poll(0.2)
+    rig.motors.rearm()
+    rig.drive(1.0, 1.0, 0.3)
+    rig.pair.drop_heartbeats(0, 2.0)
+    last_hb = rig.motors.left.last_heartbeat
+    while not rig.motors.faulted:
+        rig.motors.set_velocity(1.0, 1.0)
+        rig.motors.poll(0.01)
+    detected = time.monotonic() - last_hb
+    assert rig.motors.faults == ("left: heartbeat lost",)
+    assert detected < 0.3 + 0.1  # 3 heartbeat periods, plus one poll and thread-scheduling slack
+    time.sleep(0.05)
+    assert rig.pair.axes[1].state == 1  # the healthy axis was sent to IDLE too
+    assert rig.motors.set_velocity(1.0, 1.0) is False
+
+
+def test_axis_error_latches_until_rearm_and_is_decoded_by_name(rig):
+    rig.motors.poll(0.2)
+    rig.motors.rearm()
+    rig.drive(1.0, 1.0, 0.2)
+    rig.pair.inject_axis_error(1, 0x40)
+    rig.drive(1.0, 1.0, 0.3)
+    assert "right: axis error MOTOR_FAILED" in rig.motors.faults
+    n_cmds = sum(1 for i, _ in rig.pair.received if i & 0x1F == 0x0D)
+    rig.drive(1.0, 1.0, 0.2)
+    assert sum(1 for i, _ in rig.pair.received if i & 0x1F == 0x0D) == n_cmds  # nothing sent while faulted
+    rig.motors.rearm()
+    ws = rig.drive(math.pi, math.pi, 0.6)
+    assert not rig.motors.faults and ws.right_velocity == pytest.approx(math.pi, abs=1e-3)
+
+
+def test_telemetry_polling_does_not_feed_the_watchdog(rig):
+    rig.motors.poll(0.2)
+    rig.motors.rearm()
+    rig.drive(1.0, 1.0, 0.2)
+    end = time.monotonic() + 1.0  # the control loop dies; only telemetry requests go on
+    while time.monotonic() < end and not rig.motors.faulted:
+        rig.motors.request_estimates()
+        rig.motors.poll(0.02)
+    assert any("WATCHDOG_TIMER_EXPIRED" in f for f in rig.motors.faults)
+    assert rig.pair.axes[0].state == 1
+
+
+def test_firmware_06_heartbeat_layout_and_estop():
+    r = Rig("virtual", firmware="0.6")
+    try:
+        r.motors.poll(0.2)
+        r.motors.rearm()
+        r.drive(1.0, 1.0, 0.3)
+        assert not r.motors.faults and r.motors.left.state_name() == "CLOSED_LOOP_CONTROL"
+        r.motors.estop()
+        r.drive(1.0, 1.0, 0.3)
+        assert any("ESTOP_REQUESTED" in f for f in r.motors.faults)
+    finally:
+        r.close()
+
+
+def test_send_failures_and_bus_off_are_faults_not_crashes():
+    r = Rig("virtual")
+    try:
+        r.motors.poll(0.2)
+        r.motors.rearm()
+
+        def enobufs(msg, timeout=None):
+            raise can.CanOperationError("Failed to transmit: No buffer space available", error_code=errno.ENOBUFS)
+
+        real_send = r.motors.bus.send
+        r.motors.bus.send = enobufs
+        assert r.motors.set_velocity(1.0, 1.0) is False
+        assert r.motors.faulted and not r.motors.armed
+        r.motors.bus.send = real_send
+        r.motors.rearm()
+        r.drive(0.5, 0.5, 0.2)
+        assert not r.motors.faults
+        with can.Bus(interface="virtual", channel=r.cfg.channel) as other:
+            other.send(can.Message(arbitration_id=0x40, is_error_frame=True, data=bytes(8)))
+        r.drive(0.5, 0.5, 0.1)
+        assert "bus: bus-off" in r.motors.faults
+    finally:
+        r.close()
+
+
+def test_slcan_adapter_unplugged_and_back():
+    r = Rig("slcan")
+    try:
+        r.motors.poll(0.2)
+        r.emu.unplug()
+        t0 = time.monotonic()
+        while not any(f.startswith("bus: lost") for f in r.motors.faults) and time.monotonic() - t0 < 2:
+            r.motors.poll(0.02)
+        assert any(f.startswith("bus: lost") for f in r.motors.faults)
+        r.emu.replug()
+        t1 = time.monotonic()
+        while r.motors.bus is None and time.monotonic() - t1 < 3:
+            r.motors.poll(0.05)
+        assert r.motors.bus is not None
+        r.motors.rearm()
+        ws = r.drive(math.pi, math.pi, 0.6)
+        assert not r.motors.faults and ws.left_velocity == pytest.approx(math.pi, abs=1e-3)
+    finally:
+        r.close()
