@@ -1,0 +1,114 @@
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from onboard.safety import SafetyAction, SafetyConfig, SafetyGovernor, path_distance, stopping_distance
+
+CFG = SafetyConfig()
+FAR_WALL = np.array([[8.0, y] for y in np.linspace(-3, 3, 30)])  # nothing near: only limits act
+
+finite = st.floats(-10.0, 10.0, allow_nan=False)
+any_float = st.one_of(finite, st.just(math.nan), st.just(math.inf), st.just(-math.inf))
+
+
+def fresh(now):
+    return {"scan": now, "odom": now}
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(finite, finite, st.floats(0.0, 0.3)), min_size=1, max_size=40))
+def test_output_never_breaks_velocity_or_acceleration_limits(commands):
+    gov = SafetyGovernor(CFG)
+    now, last = 0.0, (0.0, 0.0)
+    for k, (v, w, dt) in enumerate(commands):
+        now += dt
+        out = gov.step(v, w, now, FAR_WALL, fresh(now))
+        assert CFG.v_min <= out.v <= CFG.v_max and abs(out.w) <= CFG.w_max
+        # from rest at start-up the first cycle may ramp over max_dt (there is no earlier cycle to measure from)
+        step = CFG.max_dt if k == 0 else min(dt, CFG.max_dt)
+        assert abs(out.v - last[0]) <= CFG.a_max * step + 1e-12
+        assert abs(out.w - last[1]) <= CFG.alpha_max * step + 1e-12
+        last = (out.v, out.w)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.sampled_from(["scan", "odom", "target", "plan"]), st.floats(0.0, 0.7), st.floats(0.01, 0.09))
+def test_stale_input_gives_zero_at_the_first_cycle_past_its_timeout(name, v, period):
+    gov = SafetyGovernor(CFG)
+    timeout = {"scan": CFG.scan_timeout, "odom": CFG.odom_timeout, "target": CFG.target_timeout,
+               "plan": CFG.plan_timeout}[name]
+    stamp_of_input = 0.0
+    now = 0.0
+    while True:
+        now += period
+        stamps = {"scan": now, "odom": now, name: stamp_of_input}
+        out = gov.step(v, 0.0, now, FAR_WALL, stamps)
+        if now - stamp_of_input > timeout:
+            assert (out.v, out.w) == (0.0, 0.0) and out.action is SafetyAction.STOP
+            assert out.reason == f"stale:{name}"
+            break
+        assert out.action is not SafetyAction.STOP
+
+
+@settings(max_examples=200, deadline=None)
+@given(any_float, any_float, any_float, any_float, st.integers(0, 29))
+def test_nan_anywhere_gives_zero(v, w, scan_stamp, point_value, index):
+    if all(math.isfinite(x) for x in (v, w, scan_stamp, point_value)):
+        return
+    gov = SafetyGovernor(CFG)
+    gov.step(0.3, 0.0, 0.0, FAR_WALL, fresh(0.0))
+    pts = FAR_WALL.copy()
+    pts[index, 0] = point_value
+    out = gov.step(v, w, 0.1, pts, {"scan": scan_stamp, "odom": 0.1})
+    assert (out.v, out.w) == (0.0, 0.0) and out.action is SafetyAction.STOP
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(0.05, 0.7), st.floats(0.0, 1.0), st.floats(-0.2, 0.2))
+def test_obstacle_inside_the_stop_zone_gives_zero_forward_speed(v, fraction, lateral):
+    gov = SafetyGovernor(CFG)
+    gov.last_v = v  # already driving at v
+    gov.last_time = 0.0
+    d_stop = stopping_distance(v, CFG.reaction_time, CFG.a_max) + CFG.stop_margin
+    obstacle = np.array([[CFG.robot_radius + fraction * d_stop * 0.5, lateral]])
+    out = gov.step(v, 0.0, 0.1, obstacle, fresh(0.1))
+    assert out.v == 0.0 and out.action is SafetyAction.STOP
+
+
+def test_obstacle_in_the_slowdown_zone_slows_and_a_clear_path_passes():
+    gov = SafetyGovernor(CFG)
+    gov.last_v, gov.last_time = 0.5, 0.0
+    d_stop = stopping_distance(0.5, CFG.reaction_time, CFG.a_max) + CFG.stop_margin
+    ahead = np.array([[CFG.robot_radius + d_stop + 0.5 * CFG.slowdown_distance, 0.0]])
+    slowed = gov.step(0.5, 0.0, 0.1, ahead, fresh(0.1))
+    assert slowed.action is SafetyAction.SLOWDOWN and 0.0 < slowed.v < 0.5
+    gov2 = SafetyGovernor(CFG)
+    gov2.last_v, gov2.last_time = 0.5, 0.0
+    clear = gov2.step(0.5, 0.0, 0.1, FAR_WALL, fresh(0.1))
+    assert clear.action is SafetyAction.PASS and clear.v == 0.5
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(finite, finite), min_size=1, max_size=20))
+def test_estop_latch_holds_until_released(commands):
+    gov = SafetyGovernor(CFG)
+    gov.estop()
+    now = 0.0
+    for v, w in commands:
+        now += 0.1
+        out = gov.step(v, w, now, FAR_WALL, fresh(now))
+        assert (out.v, out.w) == (0.0, 0.0) and out.action is SafetyAction.ESTOP
+    gov.release()
+    now += 0.1
+    out = gov.step(0.5, 0.0, now, FAR_WALL, fresh(now))
+    assert out.action is not SafetyAction.ESTOP and out.v > 0.0
+
+
+def test_path_distance_follows_the_arc_not_the_heading():
+    # turning left at R = 1 m: a point at (1, 1) lies on the path a quarter circle ahead, (1, -1) does not
+    assert math.isclose(path_distance(np.array([[1.0, 1.0]]), 0.5, 0.5, 0.25), math.pi / 2, rel_tol=1e-9)
+    assert path_distance(np.array([[1.0, -1.0]]), 0.5, 0.5, 0.25) == math.inf
+    # straight: the point behind is not on the path, the one ahead is
+    assert path_distance(np.array([[-1.0, 0.0], [2.0, 0.1]]), 0.5, 0.0, 0.25) == 2.0
