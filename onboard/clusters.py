@@ -34,7 +34,7 @@ class Cluster:
 
 def segment(ranges: np.ndarray, points: np.ndarray, angle_increment: float, cfg: ClusterConfig) -> list[Cluster]:
     """ranges (N,) raw (inf = no return), points (N, 2) the beams as points in any frame (rows of invalid beams
-    are ignored). Returns clusters in beam order."""
+    are ignored). Returns clusters in beam order (a cluster across a full circle's seam comes last)."""
     r = np.asarray(ranges, dtype=np.float64)
     n = r.size
     ok = np.isfinite(r)
@@ -54,7 +54,7 @@ def segment(ranges: np.ndarray, points: np.ndarray, angle_increment: float, cfg:
         new[0] = True
     else:
         # walk the beams starting at one that begins a cluster, so no cluster straddles the array's end
-        k = int(np.flatnonzero(~joined)[0]) + 1
+        k = int(np.flatnonzero(~joined)[0]) + 1 if full_circle else 0
         order = (k + np.arange(n)) % n
         new = np.concatenate([[True], ~joined[order][:-1]])
     keep = ok[order]
@@ -65,5 +65,6 @@ def segment(ranges: np.ndarray, points: np.ndarray, angle_increment: float, cfg:
     sums = np.add.reduceat(pts, starts, axis=0)
     counts = np.diff(np.append(starts, order.size))
     widths = np.linalg.norm(pts[ends] - pts[starts], axis=1)
-    return [Cluster(pts[s:e + 1], sums[c] / counts[c], float(widths[c]), int(order[s]), int(order[e]))
-            for c, (s, e) in enumerate(zip(starts, ends, strict=True))]
+    clusters = [Cluster(pts[s:e + 1], sums[c] / counts[c], float(widths[c]), int(order[s]), int(order[e]))
+                for c, (s, e) in enumerate(zip(starts, ends, strict=True))]
+    return sorted(clusters, key=lambda c: c.first_beam)
