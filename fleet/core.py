@@ -20,6 +20,7 @@ from fleet.formation import FormationConfig, choose_points
 from fleet.fusion import FusionConfig, TargetFusion
 from fleet.potential_field import FieldConfig, FieldState, PotentialField
 from fleet.target_map import TargetMap, TargetMapConfig
+from fleet.visibility import ScanProfiles
 from msgs.config import param
 from msgs.geometry import Pose2D
 from msgs.messages import FormationPlan, RobotMode, RobotReport, TargetEstimate, TargetStatus
@@ -96,7 +97,10 @@ class FleetCore:
         n = len(active)
         if self.mode == "potential":
             moving = target.speed >= self.cfg.field.cone_min_speed
-            state = self.field.evaluate(occupancy, moving)
+            profiles = ScanProfiles.from_scans(np.array([[r.pose.x, r.pose.y] for r in fresh]),
+                                               [r.scan_points for r in fresh])
+            state = self.field.evaluate(occupancy, moving,
+                                        lambda xy: profiles.seen_free(target_pose.apply(xy)))
             previous = np.array([self._slots[r.robot_id] for r in active if r.robot_id in self._slots])
             points_t = choose_points(self.field, state, n, self.cfg.formation, previous)
         elif self.mode == "fixed":

@@ -9,8 +9,8 @@ estimate is only its own prediction and is not fused. Measurements whose Mahalan
 exceeds the gate are rejected (a robot that locked onto the wrong person); after `lost_timeout` without an
 accepted measurement the track is LOST and the next measurements start it afresh.
 
-The heading of the target frame follows the fused velocity while the target walks and keeps its last value while
-it stands still.
+The heading of the target frame follows the fused velocity while the target walks (and the velocity is known
+well enough to give one) and keeps its last value while it stands still.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from msgs.messages import TargetEstimate, TargetStatus
 
 @dataclass(frozen=True, slots=True)
 class FusionConfig:
-    accel_std: float = param(1.0, "white-acceleration noise of the constant-velocity model", "m/s^2",
+    accel_std: float = param(0.5, "white-acceleration noise of the constant-velocity model (a walking person)", "m/s^2",
                              lo=1e-3, hi=20.0)
     gate_chi2: float = param(18.47, "Mahalanobis gate on a measurement (chi-square, 4 dof; 18.47 = 99.9%)",
                              lo=1.0)
@@ -68,7 +68,10 @@ class TargetFusion:
             self._predict(now)
             self._update(z, R, now)
         x = self.kf.x[:, 0]
-        if math.hypot(x[2], x[3]) >= self.cfg.heading_min_speed:
+        speed = math.hypot(x[2], x[3])
+        # The velocity's direction is a heading only when the speed clears its own uncertainty (~1/3 rad).
+        velocity_std = math.sqrt(np.linalg.eigvalsh(self.kf.P[2:, 2:])[-1])
+        if speed >= max(self.cfg.heading_min_speed, 3.0 * velocity_std):
             self.heading = math.atan2(x[3], x[2])
         return TargetEstimate(now, float(x[0]), float(x[1]), float(x[2]), float(x[3]),
                               self.kf.P.copy(), self._status(now))

@@ -9,14 +9,15 @@
   point by point by `fleet.formation`, over a window of `ally_radius`.
 
 Admissible cells are free (at least robot radius + margin from every obstacle), inside the comfortable band,
-out of the keep-out disc around the target and out of the cone ahead of its motion, and connected to the target
-through free space (scipy.ndimage.label). Costs are evaluated only over the comfort annulus, the only place a
+out of the keep-out disc around the target and out of the cone ahead of its motion, connected to the target
+through free space (scipy.ndimage.label), and, when the caller says how (`seen`), seen free by some lidar. Costs are evaluated only over the comfort annulus, the only place a
 goal is normally chosen; the whole grid is evaluated on demand (fallback, plots).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,6 +71,7 @@ class FieldState:
     band_idx: np.ndarray  # (K,) flat indices
     band_cost: np.ndarray  # (K,) F_ro + F_a
     band_admissible: np.ndarray  # (K,) bool
+    seen: Callable[[np.ndarray], np.ndarray] | None  # (K, 2) target-frame points -> (K,) seen free
 
 
 class PotentialField:
@@ -92,7 +94,9 @@ class PotentialField:
         # A cell centre may lie up to half a diagonal from the obstacle point that marked its neighbour.
         self._cell_slack = grid.resolution * math.sqrt(0.5)
 
-    def evaluate(self, occupancy: np.ndarray, moving: bool) -> FieldState:
+    def evaluate(self, occupancy: np.ndarray, moving: bool,
+                 seen: Callable[[np.ndarray], np.ndarray] | None = None) -> FieldState:
+        """The field of one plan. `seen`: whether target-frame points were seen free (None: all were)."""
         obstacle = occupancy > 0.0
         if obstacle.any():
             distance = ndimage.distance_transform_edt(~obstacle) * self.grid.resolution
@@ -106,8 +110,10 @@ class PotentialField:
         reachable = np.isin(labels, seeds) if len(seeds) else np.zeros_like(free)
         idx = self.band_idx
         admissible = reachable.ravel()[idx] & ~(moving & self._in_cone[idx])
+        if seen is not None:
+            admissible[admissible] = seen(self.grid.flat_to_xy(idx[admissible]))
         return FieldState(self.grid, distance, reachable, moving, idx,
-                          self.obstacle_cost(distance.ravel()[idx]) + self._attract[idx], admissible)
+                          self.obstacle_cost(distance.ravel()[idx]) + self._attract[idx], admissible, seen)
 
     def obstacle_cost(self, distance: np.ndarray) -> np.ndarray:
         """F_ro at the given distances (m) from the closest obstacle."""
@@ -122,6 +128,8 @@ class PotentialField:
         """(idx, cost, admissible) over every cell outside the keep-out: where to look when the band is full."""
         idx = np.flatnonzero(self._outside_keepout)
         admissible = state.reachable.ravel()[idx] & ~(state.moving & self._in_cone[idx])
+        if state.seen is not None:
+            admissible[admissible] = state.seen(self.grid.flat_to_xy(idx[admissible]))
         cost = self.obstacle_cost(state.distance.ravel()[idx]) + self._attract[idx]
         return idx, cost, admissible
 

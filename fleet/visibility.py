@@ -1,0 +1,50 @@
+"""Which places some robot's lidar has actually seen to be free.
+
+A scan's points mark obstacle surfaces only; space behind a wall looks as empty as the corridor in front of it,
+and at grazing incidence the hits along a wall are so sparse that a distance transform leaks through the gaps.
+A goal must therefore lie where a ray went past it: closer to some robot than that robot's scan reaches in the
+goal's direction. Each robot's scan is reduced to a range profile over angular bins; a bin's reach is the
+shortest range among itself and its neighbours, so a single dropped beam does not open a window through a wall.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+class ScanProfiles:
+    """Range profiles of N robots' scans: (N, bins) metres, inf where a bin had no return (open space)."""
+
+    def __init__(self, origins: np.ndarray, reach: np.ndarray) -> None:
+        self.origins = origins
+        self.reach = reach
+
+    @staticmethod
+    def from_scans(origins: np.ndarray, scans: list[np.ndarray], bins: int = 180) -> ScanProfiles:
+        """`origins` (N, 2) robot positions and their scans' (M_i, 2) points, all in one frame."""
+        origins = np.asarray(origins, dtype=np.float64).reshape(-1, 2)
+        ranges = np.full((len(origins), bins), np.inf)
+        for i, pts in enumerate(scans):
+            d = np.asarray(pts, dtype=np.float64).reshape(-1, 2) - origins[i]
+            if not len(d):
+                continue
+            b = _bin(np.arctan2(d[:, 1], d[:, 0]), bins)
+            np.minimum.at(ranges[i], b, np.hypot(d[:, 0], d[:, 1]))
+        reach = np.minimum(ranges, np.minimum(np.roll(ranges, 1, axis=1), np.roll(ranges, -1, axis=1)))
+        return ScanProfiles(origins, reach)
+
+    def seen_free(self, xy: np.ndarray) -> np.ndarray:
+        """(K,) whether each (K, 2) point is nearer some robot than its scan reaches in that direction."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        seen = np.zeros(len(xy), dtype=bool)
+        bins = self.reach.shape[1]
+        for origin, reach in zip(self.origins, self.reach, strict=True):
+            d = xy - origin
+            seen |= np.hypot(d[:, 0], d[:, 1]) < reach[_bin(np.arctan2(d[:, 1], d[:, 0]), bins)]
+        return seen
+
+
+def _bin(angle: np.ndarray, bins: int) -> np.ndarray:
+    return np.floor((angle + math.pi) * (bins / (2.0 * math.pi))).astype(np.int64) % bins
