@@ -28,15 +28,27 @@ class BenchConfig:
 
 
 def run_bench(cfg: BenchConfig) -> dict:
-    scenarios = [random_scenario(cfg.seed + b, n_robots=cfg.robots, n_pedestrians=cfg.pedestrians,
-                                 n_obstacles=(cfg.shapes, cfg.shapes)) for b in range(cfg.worlds)]
+    scenarios = [
+        random_scenario(
+            cfg.seed + b,
+            n_robots=cfg.robots,
+            n_pedestrians=cfg.pedestrians,
+            n_obstacles=(cfg.shapes, cfg.shapes),
+        )
+        for b in range(cfg.worlds)
+    ]
     spec = RobotSpec(lidar=LidarSpec(beams=cfg.beams))
     bw = BatchWorld(scenarios, seed=cfg.seed, n_robots=cfg.robots, robot_spec=spec)
     rng = np.random.default_rng(cfg.seed)
 
     def commands():
-        return np.stack([rng.uniform(0.0, 0.7, (cfg.worlds, cfg.robots)),
-                         rng.uniform(-1.5, 1.5, (cfg.worlds, cfg.robots))], axis=-1)
+        return np.stack(
+            [
+                rng.uniform(0.0, 0.7, (cfg.worlds, cfg.robots)),
+                rng.uniform(-1.5, 1.5, (cfg.worlds, cfg.robots)),
+            ],
+            axis=-1,
+        )
 
     for _ in range(cfg.warmup):
         bw.step(commands())
@@ -53,8 +65,13 @@ def run_bench(cfg: BenchConfig) -> dict:
         scan_s += t2 - t1
     total = time.perf_counter() - start
     return {
-        "worlds": cfg.worlds, "robots": cfg.robots, "beams": cfg.beams, "pedestrians": cfg.pedestrians,
-        "static_shapes": cfg.shapes, "segments_per_world": int(bw.n_segments.max()), "steps": cfg.steps,
+        "worlds": cfg.worlds,
+        "robots": cfg.robots,
+        "beams": cfg.beams,
+        "pedestrians": cfg.pedestrians,
+        "static_shapes": cfg.shapes,
+        "segments_per_world": int(bw.n_segments.max()),
+        "steps": cfg.steps,
         "batch_steps_per_s": round(cfg.steps / total, 2),
         "step_ms": round(1e3 * step_s / cfg.steps, 3),
         "scan_ms": round(1e3 * scan_s / cfg.steps, 3),

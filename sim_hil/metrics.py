@@ -1,4 +1,5 @@
-"""Episode metrics of the paper's Tables I-III, on plain arrays so that hand-built trajectories can be checked.
+"""Episode metrics of the paper's Tables I-III, on plain arrays so that hand-built trajectories can be
+checked.
 
 Shapes: T samples (one per control step, taken after the step), R robots, P pedestrians; static geometry as
 segments (S, 4) and solid circles (C, 3), as in `sim_hil.world.StaticMap`. The definitions are repeated in
@@ -20,15 +21,23 @@ from sim_hil.world.specs import LidarSpec, RobotSpec
 COMFORT_BAND = (0.5, 3.0)  # m, the comfortable following distance
 
 
-def following_mask(robots: np.ndarray, target: np.ndarray, static: StaticMap, lidar: LidarSpec,
-                   pedestrians: np.ndarray | None = None, pedestrian_radius=0.25,
-                   robot_radius: float | None = None, band: tuple[float, float] = COMFORT_BAND) -> np.ndarray:
+def following_mask(
+    robots: np.ndarray,
+    target: np.ndarray,
+    static: StaticMap,
+    lidar: LidarSpec,
+    pedestrians: np.ndarray | None = None,
+    pedestrian_radius=0.25,
+    robot_radius: float | None = None,
+    band: tuple[float, float] = COMFORT_BAND,
+) -> np.ndarray:
     """(T, R) bool: robot i keeps following at step t.
 
-    It does when all of these hold: the target's centre lies inside the lidar's field of view (bearing from the
-    lidar, mounted at `lidar.mount`, within +-fov/2) and range (lidar-to-target distance <= range_max); the
-    segment from the lidar to the target's centre crosses no static geometry, no pedestrian and, when
-    `robot_radius` is given, no other robot's body; and the robot-centre-to-target-centre distance lies in `band`.
+    It does when all of these hold: the target's centre lies inside the lidar's field of view (bearing from
+    the lidar, mounted at `lidar.mount`, within +-fov/2) and range (lidar-to-target distance <= range_max);
+    the segment from the lidar to the target's centre crosses no static geometry, no pedestrian and, when
+    `robot_radius` is given, no other robot's body; and the robot-centre-to-target-centre distance lies in
+    `band`.
 
     robots (T, R, 3), target (T, 2) or (T, 3), pedestrians (T, P, 2), pedestrian_radius float or (P,).
     """
@@ -79,8 +88,13 @@ def following_score(mask: np.ndarray) -> FollowingScore:
     return FollowingScore(float(100.0 * mask.any(axis=1).mean()), per_robot, float(per_robot.mean()))
 
 
-def obstacle_clearance(robots: np.ndarray, static: StaticMap, pedestrians: np.ndarray | None = None,
-                       pedestrian_radius=0.25, robot_radius: float = 0.0) -> np.ndarray:
+def obstacle_clearance(
+    robots: np.ndarray,
+    static: StaticMap,
+    pedestrians: np.ndarray | None = None,
+    pedestrian_radius=0.25,
+    robot_radius: float = 0.0,
+) -> np.ndarray:
     """(T, R) distance from each robot to its closest obstacle: the nearest static surface or pedestrian body
     surface, measured from the robot's centre, minus `robot_radius` (give it for body-to-body gaps)."""
     robots = np.asarray(robots, dtype=np.float64)
@@ -97,7 +111,8 @@ def obstacle_clearance(robots: np.ndarray, static: StaticMap, pedestrians: np.nd
 
 @dataclass(frozen=True, slots=True, eq=False)
 class AverageDistance:
-    """per_robot (R,): each robot's clearance averaged over the episode; mean: their mean (the table's value)."""
+    """per_robot (R,): each robot's clearance averaged over the episode; mean: their mean (the table's
+    value)."""
 
     per_robot: np.ndarray
     mean: float
@@ -109,9 +124,9 @@ def average_obstacle_distance(clearance: np.ndarray) -> AverageDistance:
 
 
 def collision_counts(collisions: np.ndarray) -> dict[str, int]:
-    """Collision events by kind from (T, R, 4) contact flags (columns in KINDS order): an event is a step where
-    a robot touches that kind of thing and did not at the step before (a robot held against a wall for ten
-    steps is one event). Also "total" and "robots_collided" (robots with at least one event)."""
+    """Collision events by kind from (T, R, 4) contact flags (columns in KINDS order): an event is a step
+    where a robot touches that kind of thing and did not at the step before (a robot held against a wall for
+    ten steps is one event). Also "total" and "robots_collided" (robots with at least one event)."""
     c = np.asarray(collisions, dtype=bool)
     before = np.concatenate([np.zeros_like(c[:1]), c[:-1]], axis=0)
     events = c & ~before
@@ -130,15 +145,20 @@ def longest_lost_time(team_following: np.ndarray, dt: float) -> float:
     return longest * dt
 
 
-def follow_success(team_following: np.ndarray, collisions: np.ndarray, dt: float, max_lost_time: float) -> bool:
+def follow_success(
+    team_following: np.ndarray, collisions: np.ndarray, dt: float, max_lost_time: float
+) -> bool:
     """Formation scenes (Table II): no robot collides with anything during the episode, and the team never
     goes longer than `max_lost_time` without at least one robot following the target."""
-    return (not np.asarray(collisions, dtype=bool).any()
-            and longest_lost_time(team_following, dt) <= max_lost_time + 1e-9)
+    return (
+        not np.asarray(collisions, dtype=bool).any()
+        and longest_lost_time(team_following, dt) <= max_lost_time + 1e-9
+    )
 
 
-def catch_outcome(robots: np.ndarray, target: np.ndarray, collisions: np.ndarray, times: np.ndarray,
-                  catch_distance: float) -> tuple[bool, float]:
+def catch_outcome(
+    robots: np.ndarray, target: np.ndarray, collisions: np.ndarray, times: np.ndarray, catch_distance: float
+) -> tuple[bool, float]:
     """Local-planner scenes (Table I): success when some robot's centre comes within `catch_distance` of the
     target's centre, with no collision of any robot up to and including that step. Returns (success, time):
     time is that step's time in seconds, or nan when the target was never caught."""
@@ -151,20 +171,31 @@ def catch_outcome(robots: np.ndarray, target: np.ndarray, collisions: np.ndarray
     return not bool(np.asarray(collisions, dtype=bool)[: k + 1].any()), float(times[k])
 
 
-def episode_metrics(rec: EpisodeRecord, static: StaticMap, spec: RobotSpec, success_kind: str = "follow",
-                    catch_distance: float = 1.0, max_lost_time: float = 3.0,
-                    band: tuple[float, float] = COMFORT_BAND) -> dict:
+def episode_metrics(
+    rec: EpisodeRecord,
+    static: StaticMap,
+    spec: RobotSpec,
+    success_kind: str = "follow",
+    catch_distance: float = 1.0,
+    max_lost_time: float = 3.0,
+    band: tuple[float, float] = COMFORT_BAND,
+) -> dict:
     """Every metric of one recorded episode, as a JSON-ready dict."""
-    mask = following_mask(rec.robots, rec.target, static, spec.lidar, rec.pedestrians, rec.pedestrian_radius,
-                          spec.radius, band)
+    mask = following_mask(
+        rec.robots, rec.target, static, spec.lidar, rec.pedestrians, rec.pedestrian_radius, spec.radius, band
+    )
     score = following_score(mask)
     clearance = average_obstacle_distance(
-        obstacle_clearance(rec.robots, static, rec.pedestrians, rec.pedestrian_radius, spec.radius))
+        obstacle_clearance(rec.robots, static, rec.pedestrians, rec.pedestrian_radius, spec.radius)
+    )
     dt = float(rec.times[1] - rec.times[0]) if len(rec.times) > 1 else float(rec.times[0])
     if success_kind == "catch":
         success, time = catch_outcome(rec.robots, rec.target, rec.collisions, rec.times, catch_distance)
     else:
-        success, time = follow_success(mask.any(axis=1), rec.collisions, dt, max_lost_time), float(rec.times[-1])
+        success, time = (
+            follow_success(mask.any(axis=1), rec.collisions, dt, max_lost_time),
+            float(rec.times[-1]),
+        )
     return {
         "following_score": score.team,
         "following_score_per_robot": score.per_robot.tolist(),

@@ -14,6 +14,16 @@ from sim_hil.scenarios.model import (
 )
 
 __all__ = [
-    "PedestrianSpec", "RandomMovers", "Region", "Scenario", "ScenarioError", "ScriptedRobot", "SuccessSpec",
-    "TargetSpec", "load_scenario", "parse_scenario", "random_scenario", "shipped_names",
+    "PedestrianSpec",
+    "RandomMovers",
+    "Region",
+    "Scenario",
+    "ScenarioError",
+    "ScriptedRobot",
+    "SuccessSpec",
+    "TargetSpec",
+    "load_scenario",
+    "parse_scenario",
+    "random_scenario",
+    "shipped_names",
 ]

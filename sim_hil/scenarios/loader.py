@@ -99,8 +99,11 @@ class _Table:
 
 
 def _vector(value: Any, n: int, key: str) -> tuple[float, ...]:
-    if (not isinstance(value, list) or len(value) != n
-            or not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value)):
+    if (
+        not isinstance(value, list)
+        or len(value) != n
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+    ):
         raise ScenarioError(f"{key}: expected {n} numbers, got {value!r}")
     return tuple(float(v) for v in value)
 
@@ -140,7 +143,9 @@ def _shape(data: Any, where: str):
             raise ScenarioError(f"{t.key('wall')}: expected true or false")
         shape = Circle(t.vector("center", 2), t.number("radius", lo=1e-3), wall)
     else:
-        raise ScenarioError(f"{t.key('type')}: {kind!r} is not one of segment, polyline, polygon, rectangle, circle")
+        raise ScenarioError(
+            f"{t.key('type')}: {kind!r} is not one of segment, polyline, polygon, rectangle, circle"
+        )
     t.done()
     return shape
 
@@ -196,8 +201,9 @@ def parse_scenario(data: dict, default_name: str = "scenario") -> Scenario:
         speed = pt.vector("speed", 2, [0.5, 1.2])
         if not 0.0 <= speed[0] <= speed[1]:
             raise ScenarioError("pedestrians.speed: expected [low, high] with 0 <= low <= high")
-        pedestrians = PedestrianSpec(count, spawn, _regions(pt, "goal_regions"), speed,
-                                     pt.number("radius", 0.25, lo=0.01))
+        pedestrians = PedestrianSpec(
+            count, spawn, _regions(pt, "goal_regions"), speed, pt.number("radius", 0.25, lo=0.01)
+        )
         pt.done()
 
     scripted = []
@@ -206,9 +212,15 @@ def parse_scenario(data: dict, default_name: str = "scenario") -> Scenario:
         raise ScenarioError("scripted_robots: expected an array of tables ([[scripted_robots]])")
     for i, s in enumerate(raw):
         st = _Table(s, f"scripted_robots[{i}]")
-        scripted.append(ScriptedRobot(st.vector("start", 2), st.points("waypoints", at_least=1),
-                                      st.number("speed", 0.5, lo=0.0, hi=5.0), st.number("delay", 0.0, lo=0.0),
-                                      st.number("radius", robot_spec.radius, lo=0.01)))
+        scripted.append(
+            ScriptedRobot(
+                st.vector("start", 2),
+                st.points("waypoints", at_least=1),
+                st.number("speed", 0.5, lo=0.0, hi=5.0),
+                st.number("delay", 0.0, lo=0.0),
+                st.number("radius", robot_spec.radius, lo=0.01),
+            )
+        )
         st.done()
 
     movers = RandomMovers()
@@ -218,9 +230,15 @@ def parse_scenario(data: dict, default_name: str = "scenario") -> Scenario:
         delay = mt.vector("delay", 2, [0.0, 5.0])
         if not (0 <= speed[0] <= speed[1] and 0 <= delay[0] <= delay[1]):
             raise ScenarioError("random_movers.speed / delay: expected [low, high] with 0 <= low <= high")
-        movers = RandomMovers(mt.integer("count", 0, hi=100), mt.vector("center", 2), mt.number("radius", lo=0.1),
-                              mt.number("spread", 1.0, lo=0.0), speed, delay,
-                              mt.number("body_radius", robot_spec.radius, lo=0.01))
+        movers = RandomMovers(
+            mt.integer("count", 0, hi=100),
+            mt.vector("center", 2),
+            mt.number("radius", lo=0.1),
+            mt.number("spread", 1.0, lo=0.0),
+            speed,
+            delay,
+            mt.number("body_radius", robot_spec.radius, lo=0.01),
+        )
         mt.done()
 
     success = SuccessSpec()
@@ -229,11 +247,23 @@ def parse_scenario(data: dict, default_name: str = "scenario") -> Scenario:
         kind = kt.get("kind", "follow")
         if kind not in SUCCESS_KINDS:
             raise ScenarioError(f"success.kind: {kind!r} is not one of {list(SUCCESS_KINDS)}")
-        success = SuccessSpec(kind, kt.number("catch_distance", 1.0, lo=0.0),
-                              kt.number("max_lost_time", 3.0, lo=0.0))
+        success = SuccessSpec(
+            kind, kt.number("catch_distance", 1.0, lo=0.0), kt.number("max_lost_time", 3.0, lo=0.0)
+        )
         kt.done()
     top.done()
-    return Scenario(name=name, shapes=shapes, robots=tuple(robots), target=target, bounds=bounds,
-                    duration=duration, dt=dt, description=description, robot_spec=robot_spec,
-                    pedestrians=pedestrians, scripted_robots=tuple(scripted), random_movers=movers,
-                    success=success)
+    return Scenario(
+        name=name,
+        shapes=shapes,
+        robots=tuple(robots),
+        target=target,
+        bounds=bounds,
+        duration=duration,
+        dt=dt,
+        description=description,
+        robot_spec=robot_spec,
+        pedestrians=pedestrians,
+        scripted_robots=tuple(scripted),
+        random_movers=movers,
+        success=success,
+    )

@@ -1,7 +1,7 @@
 """What a scenario is: geometry, spawn poses, the target's route, the crowd, scripted robots, duration.
 
-Plain frozen data. Anything random (pedestrian spawns, random movers) is drawn by the world from its seed, so one
-scenario gives a different but reproducible episode per seed. The TOML form is in docs/scenarios.md.
+Plain frozen data. Anything random (pedestrian spawns, random movers) is drawn by the world from its seed, so
+one scenario gives a different but reproducible episode per seed. The TOML form is in docs/scenarios.md.
 """
 
 from __future__ import annotations
@@ -36,7 +36,8 @@ class Region:
 
 @dataclass(frozen=True, slots=True)
 class TargetSpec:
-    """The person (or lead robot) being followed: walks its goals in order at `speed` (<= 0.4 m/s, the paper)."""
+    """The person (or lead robot) being followed: walks its goals in order at `speed` (<= 0.4 m/s, the
+    paper)."""
 
     start: Pose2D
     goals: tuple[tuple[float, float], ...] = ()

@@ -10,6 +10,19 @@ from sim_hil.world.specs import EncoderSpec, LidarSpec, RobotSpec
 from sim_hil.world.world import StepInfo, World
 
 __all__ = [
-    "KINDS", "BatchStepInfo", "BatchWorld", "Circle", "EncoderSpec", "LidarSpec", "Polygon", "Polyline",
-    "Rectangle", "RobotSpec", "Segment", "SocialForceParams", "StaticMap", "StepInfo", "World",
+    "KINDS",
+    "BatchStepInfo",
+    "BatchWorld",
+    "Circle",
+    "EncoderSpec",
+    "LidarSpec",
+    "Polygon",
+    "Polyline",
+    "Rectangle",
+    "RobotSpec",
+    "Segment",
+    "SocialForceParams",
+    "StaticMap",
+    "StepInfo",
+    "World",
 ]

@@ -1,11 +1,11 @@
 """`BatchWorld`: B independent worlds stepped at once. Pure and seeded: no clock, no global random state.
 
 Each world b draws from three generators spawned from SeedSequence(seed) -> child b: one for the dynamics
-(pedestrian spawns and goals, random movers), one for the lidar, one for the encoders. Reading sensors therefore
-never changes how the world moves, and the same seed gives the same episode bit for bit.
+(pedestrian spawns and goals, random movers), one for the lidar, one for the encoders. Reading sensors
+therefore never changes how the world moves, and the same seed gives the same episode bit for bit.
 
-Every step: clamp the commands to the drive and acceleration limits, drive exact arcs, move the scripted robots,
-move the pedestrians and the target (social force), then test every robot against static geometry,
+Every step: clamp the commands to the drive and acceleration limits, drive exact arcs, move the scripted
+robots, move the pedestrians and the target (social force), then test every robot against static geometry,
 pedestrians, other robots (controlled and scripted) and the target. A robot that collides is put back where it
 started the step with zero velocity, so bodies never pass through each other, and is reported for that step.
 
@@ -58,8 +58,14 @@ class _Episode:
 
 
 class BatchWorld:
-    def __init__(self, scenarios: list[Scenario], seed: int = 0, n_robots: int | None = None,
-                 robot_spec: RobotSpec | None = None, crowd: SocialForceParams | None = None):
+    def __init__(
+        self,
+        scenarios: list[Scenario],
+        seed: int = 0,
+        n_robots: int | None = None,
+        robot_spec: RobotSpec | None = None,
+        crowd: SocialForceParams | None = None,
+    ):
         if not scenarios:
             raise ValueError("BatchWorld needs at least one scenario")
         self.dt = float(scenarios[0].dt)
@@ -107,8 +113,16 @@ class BatchWorld:
     def _alloc(self, S: int, C: int, P: int, M: int, W: int) -> None:
         """Grow the padded arrays to hold S segments, C pillars, P pedestrians, M movers of W waypoints."""
         B, cap = self.n_worlds, self._cap
-        S, C, P, M, W = max(S, cap["S"]), max(C, cap["C"]), max(P, cap["P"]), max(M, cap["M"]), max(W, cap["W"])
-        if (S, C, P, M, W) == (cap["S"], cap["C"], cap["P"], cap["M"], cap["W"]) and hasattr(self, "segments"):
+        S, C, P, M, W = (
+            max(S, cap["S"]),
+            max(C, cap["C"]),
+            max(P, cap["P"]),
+            max(M, cap["M"]),
+            max(W, cap["W"]),
+        )
+        if (S, C, P, M, W) == (cap["S"], cap["C"], cap["P"], cap["M"], cap["W"]) and hasattr(
+            self, "segments"
+        ):
             return
 
         def grow(name, shape, fill, dtype=np.float64):
@@ -141,7 +155,8 @@ class BatchWorld:
 
     # ----- episodes ---------------------------------------------------------------------------------------
     def reset(self, b: int, scenario: Scenario | None = None) -> None:
-        """Start a new episode in world b (the same scenario unless one is given), drawing from its generators."""
+        """Start a new episode in world b (the same scenario unless one is given), drawing from its
+        generators."""
         sc = scenario or self._episodes[b].scenario
         self._alloc(*self._needs([sc]))
         rng = self._rng_dyn[b]
@@ -160,7 +175,9 @@ class BatchWorld:
         self.wheel_positions[b] = 0.0
         self.wheel_velocities[b] = 0.0
         enc = self.robot_spec.encoders
-        self._wheel_scale[b] = 1.0 + enc.radius_error_std * self._rng_enc[b].standard_normal((self.n_robots, 2))
+        self._wheel_scale[b] = 1.0 + enc.radius_error_std * self._rng_enc[b].standard_normal(
+            (self.n_robots, 2)
+        )
 
         t = sc.target
         route = [np.array(g, dtype=np.float64) for g in t.goals]
@@ -179,14 +196,17 @@ class BatchWorld:
 
         ped = sc.pedestrians
         goal_regions = ped.goal_regions or ped.spawn_regions
-        placed = [np.array([t.start.x, t.start.y, t.radius])] + [np.array([*p[:2], self.robot_spec.radius])
-                                                                for p in spawns]
+        placed = [np.array([t.start.x, t.start.y, t.radius])] + [
+            np.array([*p[:2], self.robot_spec.radius]) for p in spawns
+        ]
         for k in range(ped.count):
             region = ped.spawn_regions[k % len(ped.spawn_regions)]
             pos = _free_point(rng, region, ped.radius, m, placed)
             placed.append(np.array([*pos, ped.radius]))
             self.agent_pos[b, 1 + k] = pos
-            self.agent_goal[b, 1 + k] = _free_point(rng, goal_regions[k % len(goal_regions)], ped.radius, m, [])
+            self.agent_goal[b, 1 + k] = _free_point(
+                rng, goal_regions[k % len(goal_regions)], ped.radius, m, []
+            )
             self.agent_vpref[b, 1 + k] = rng.uniform(*ped.speed)
             self.agent_radius[b, 1 + k] = ped.radius
 
@@ -205,8 +225,9 @@ class BatchWorld:
             start = (rm.center[0] + rm.radius * math.cos(a), rm.center[1] + rm.radius * math.sin(a))
             through = np.array(rm.center) + rng.uniform(-rm.spread, rm.spread, 2)
             end = tuple(np.array(start) + 2.0 * (through - np.array(start)))
-            movers.append((start, (tuple(through), end), rng.uniform(*rm.speed), rng.uniform(*rm.delay),
-                           rm.body_radius))
+            movers.append(
+                (start, (tuple(through), end), rng.uniform(*rm.speed), rng.uniform(*rm.delay), rm.body_radius)
+            )
         for j, (start, waypoints, speed, delay, radius) in enumerate(movers):
             self.mover_pos[b, j] = start
             self.mover_route[b, j, : len(waypoints)] = waypoints
@@ -223,7 +244,9 @@ class BatchWorld:
         """Advance every world by dt under commands (B, R, 2) of (v, w)."""
         spec, dt = self.robot_spec, self.dt
         commands = np.asarray(commands, dtype=np.float64).reshape(self.n_worlds, self.n_robots, 2)
-        vel = limit_velocity(commands, self.robot_velocities, spec.v_max, spec.w_max, spec.a_max, spec.alpha_max, dt)
+        vel = limit_velocity(
+            commands, self.robot_velocities, spec.v_max, spec.w_max, spec.a_max, spec.alpha_max, dt
+        )
         old_poses = self.robot_poses
         poses = integrate_arc(old_poses, vel, dt)
         self._step_encoders(vel)
@@ -268,15 +291,32 @@ class BatchWorld:
         self.mover_route_index = self.mover_route_index + (moving & (dist - step < 1e-9))
 
     def _step_crowd(self, robot_poses: np.ndarray) -> None:
-        bodies = np.concatenate([
-            np.concatenate([robot_poses[..., :2], np.full(robot_poses.shape[:2] + (1,), self.robot_spec.radius)], -1),
-            np.concatenate([self.mover_pos, self.mover_radius[..., None]], -1),
-        ], axis=1)
-        pos, vel = social_force_step(self.agent_pos, self.agent_vel, self.agent_goal, self.agent_vpref,
-                                     self.agent_radius, self.segments, self.pillars, bodies, self.dt, self.crowd)
+        bodies = np.concatenate(
+            [
+                np.concatenate(
+                    [robot_poses[..., :2], np.full(robot_poses.shape[:2] + (1,), self.robot_spec.radius)], -1
+                ),
+                np.concatenate([self.mover_pos, self.mover_radius[..., None]], -1),
+            ],
+            axis=1,
+        )
+        pos, vel = social_force_step(
+            self.agent_pos,
+            self.agent_vel,
+            self.agent_goal,
+            self.agent_vpref,
+            self.agent_radius,
+            self.segments,
+            self.pillars,
+            bodies,
+            self.dt,
+            self.crowd,
+        )
         self.agent_pos, self.agent_vel = pos, vel
         speed = np.linalg.norm(vel[:, 0], axis=-1)
-        self.target_heading = np.where(speed > 1e-3, np.arctan2(vel[:, 0, 1], vel[:, 0, 0]), self.target_heading)
+        self.target_heading = np.where(
+            speed > 1e-3, np.arctan2(vel[:, 0, 1], vel[:, 0, 0]), self.target_heading
+        )
         self.agent_goal_age += self.dt
         reached = (np.linalg.norm(self.agent_goal - pos, axis=-1) < GOAL_REACHED) & (self.agent_radius > 0)
         stuck = (self.agent_goal_age > STUCK_TIME) & (self.agent_radius > 0)
@@ -313,13 +353,17 @@ class BatchWorld:
         kinds = np.zeros((B, R, 4), dtype=bool)
         kinds[..., 0] = batch_static_distance(xy, self.segments, self.pillars) < r
         ped_d = np.linalg.norm(xy[:, :, None, :] - self.agent_pos[:, None, 1:, :], axis=-1)
-        kinds[..., 1] = ((ped_d < r + self.agent_radius[:, None, 1:]) & (self.agent_radius[:, None, 1:] > 0)).any(-1)
+        kinds[..., 1] = (
+            (ped_d < r + self.agent_radius[:, None, 1:]) & (self.agent_radius[:, None, 1:] > 0)
+        ).any(-1)
         rr = np.linalg.norm(xy[:, :, None, :] - xy[:, None, :, :], axis=-1)
         rr[:, np.arange(R), np.arange(R)] = np.inf
         mr = np.linalg.norm(xy[:, :, None, :] - self.mover_pos[:, None, :, :], axis=-1)
         hit_mover = (mr < r + self.mover_radius[:, None, :]) & (self.mover_radius[:, None, :] > 0)
         kinds[..., 2] = (rr < 2 * r).any(-1) | hit_mover.any(-1)
-        kinds[..., 3] = np.linalg.norm(xy - self.agent_pos[:, None, 0, :], axis=-1) < r + self.agent_radius[:, None, 0]
+        kinds[..., 3] = (
+            np.linalg.norm(xy - self.agent_pos[:, None, 0, :], axis=-1) < r + self.agent_radius[:, None, 0]
+        )
         return kinds
 
     # ----- sensors ----------------------------------------------------------------------------------------
@@ -334,12 +378,15 @@ class BatchWorld:
         """Everything a lidar sees as a circle: (B, C, 3) circles, (B,) counts, (B, C) owning robot or -1."""
         B, R = self.n_worlds, self.n_robots
         robots = np.concatenate([self.robot_poses[..., :2], np.full((B, R, 1), self.robot_spec.radius)], -1)
-        circles = np.concatenate([
-            self.pillars,
-            np.concatenate([self.agent_pos, self.agent_radius[..., None]], -1),
-            np.concatenate([self.mover_pos, self.mover_radius[..., None]], -1),
-            robots,
-        ], axis=1)
+        circles = np.concatenate(
+            [
+                self.pillars,
+                np.concatenate([self.agent_pos, self.agent_radius[..., None]], -1),
+                np.concatenate([self.mover_pos, self.mover_radius[..., None]], -1),
+                robots,
+            ],
+            axis=1,
+        )
         owner = np.full(circles.shape[:2], -1, dtype=np.int64)
         owner[:, -R:] = np.arange(R)
         return circles, np.full(B, circles.shape[1], dtype=np.int64), owner
@@ -354,8 +401,18 @@ class BatchWorld:
             return self._scan_cache
         lidar = self.robot_spec.lidar
         circles, n_circles, owner = self.body_circles()
-        ranges = scan_batch(self.sensor_poses(), self.segments, self.n_segments, circles, n_circles, owner,
-                            lidar.angle_min, lidar.angle_increment, lidar.beams, lidar.range_max)
+        ranges = scan_batch(
+            self.sensor_poses(),
+            self.segments,
+            self.n_segments,
+            circles,
+            n_circles,
+            owner,
+            lidar.angle_min,
+            lidar.angle_increment,
+            lidar.beams,
+            lidar.range_max,
+        )
         shape = ranges.shape[1:]
         for b, rng in enumerate(self._rng_lidar):
             noise = rng.standard_normal(shape, dtype=np.float32)
@@ -368,10 +425,19 @@ class BatchWorld:
 
     def wheel_states(self) -> list[list[WheelState]]:
         """[b][i] encoder reading of robot i in world b (cumulative wheel angles, rad; speeds, rad/s)."""
-        return [[WheelState(float(self.time[b]), float(self.wheel_positions[b, i, 0]),
-                            float(self.wheel_positions[b, i, 1]), float(self.wheel_velocities[b, i, 0]),
-                            float(self.wheel_velocities[b, i, 1])) for i in range(self.n_robots)]
-                for b in range(self.n_worlds)]
+        return [
+            [
+                WheelState(
+                    float(self.time[b]),
+                    float(self.wheel_positions[b, i, 0]),
+                    float(self.wheel_positions[b, i, 1]),
+                    float(self.wheel_velocities[b, i, 0]),
+                    float(self.wheel_velocities[b, i, 1]),
+                )
+                for i in range(self.n_robots)
+            ]
+            for b in range(self.n_worlds)
+        ]
 
     # ----- ground truth -----------------------------------------------------------------------------------
     @property
@@ -390,8 +456,11 @@ class BatchWorld:
     def pedestrians(self, b: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """World b's real pedestrians: positions (P, 2), velocities (P, 2), radii (P,)."""
         n = self._episodes[b].scenario.pedestrians.count
-        return (self.agent_pos[b, 1:1 + n].copy(), self.agent_vel[b, 1:1 + n].copy(),
-                self.agent_radius[b, 1:1 + n].copy())
+        return (
+            self.agent_pos[b, 1 : 1 + n].copy(),
+            self.agent_vel[b, 1 : 1 + n].copy(),
+            self.agent_radius[b, 1 : 1 + n].copy(),
+        )
 
     def scripted_robots(self, b: int) -> tuple[np.ndarray, np.ndarray]:
         """World b's scripted robots: positions (M, 2), radii (M,)."""
@@ -411,8 +480,11 @@ class BatchWorld:
         segs = self.segments[b, : self.n_segments[b]]
         ped_pos, _, ped_r = self.pedestrians(b)
         pil = self.pillars[b][self.pillars[b, :, 2] > 0]
-        blocked = (segments_cross(p, q, segs)[0] or segment_hits_circles(p, q, pil[:, :2], pil[:, 2])[0]
-                   or segment_hits_circles(p, q, ped_pos, ped_r)[0])
+        blocked = (
+            segments_cross(p, q, segs)[0]
+            or segment_hits_circles(p, q, pil[:, :2], pil[:, 2])[0]
+            or segment_hits_circles(p, q, ped_pos, ped_r)[0]
+        )
         return not bool(blocked)
 
 

@@ -1,14 +1,15 @@
-"""Crowd motion: the social force model (Helbing & Molnar 1995, Phys. Rev. E 51(5)) for pedestrians and the target.
+"""Crowd motion: the social force model (Helbing & Molnar 1995, Phys. Rev. E 51(5)) for pedestrians and the
+target.
 
 Why not RVO2 through `pyrvo`: it steps one world at a time through a Python loop of agents, while the batch
-world steps B worlds at once; this model is a handful of (B, A, *) numpy operations per step. Social force alone
-lets bodies touch under pressure, so each step ends with a projection that separates overlapping agents and
-pushes agents out of walls: pedestrians and the target never interpenetrate each other or static geometry.
+world steps B worlds at once; this model is a handful of (B, A, *) numpy operations per step. Social force
+alone lets bodies touch under pressure, so each step ends with a projection that separates overlapping agents
+and pushes agents out of walls: pedestrians and the target never interpenetrate each other or static geometry.
 Robots are repulsors the agents see (like people see a robot) but are not projected against, so a robot that
 drives into a person is reported as colliding.
 
-Shapes: B worlds, A agents, S segments, pillars (B, C, 3) and bodies (B, K, 3) as cx, cy, r, all padded; a padded
-agent, pillar or body has radius 0 and is ignored; a padded segment lies far away.
+Shapes: B worlds, A agents, S segments, pillars (B, C, 3) and bodies (B, K, 3) as cx, cy, r, all padded; a
+padded agent, pillar or body has radius 0 and is ignored; a padded segment lies far away.
 """
 
 from __future__ import annotations
@@ -31,7 +32,9 @@ class SocialForceParams:
     projection_iterations: int = 3
 
 
-def _wall_vectors(px: np.ndarray, py: np.ndarray, segments: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _wall_vectors(
+    px: np.ndarray, py: np.ndarray, segments: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Agents (B, A) x and y, segments (B, S, 4) -> (B, A, S) x, y of the vector from each segment's closest
     point to each agent, and its length. Component-wise: reductions over a trailing axis of 2 are slow."""
     ax, ay = segments[:, None, :, 0], segments[:, None, :, 1]
@@ -58,9 +61,18 @@ def _repulsion(rx, ry, d, gap, strength, reach, weight, hx, hy, lam):
     return np.sum(mag * nx, axis=-1), np.sum(mag * ny, axis=-1)
 
 
-def social_force_step(pos: np.ndarray, vel: np.ndarray, goal: np.ndarray, v_pref: np.ndarray, radius: np.ndarray,
-                      segments: np.ndarray, pillars: np.ndarray, bodies: np.ndarray, dt: float,
-                      p: SocialForceParams = SocialForceParams()) -> tuple[np.ndarray, np.ndarray]:
+def social_force_step(
+    pos: np.ndarray,
+    vel: np.ndarray,
+    goal: np.ndarray,
+    v_pref: np.ndarray,
+    radius: np.ndarray,
+    segments: np.ndarray,
+    pillars: np.ndarray,
+    bodies: np.ndarray,
+    dt: float,
+    p: SocialForceParams = SocialForceParams(),
+) -> tuple[np.ndarray, np.ndarray]:
     """One step: (B, A, 2) positions and velocities -> new positions and velocities. Speeds stay <= v_pref."""
     active = radius > 0
     px, py = pos[..., 0], pos[..., 1]
@@ -91,8 +103,9 @@ def social_force_step(pos: np.ndarray, vel: np.ndarray, goal: np.ndarray, v_pref
     if circles.shape[1]:
         rx, ry, d = _circle_vectors(px, py, circles[..., 0], circles[..., 1])
         gap = d - circles[:, None, :, 2] - radius[:, :, None]
-        cx_, cy_ = _repulsion(rx, ry, d, gap, p.agent_strength, p.agent_range, circles[:, None, :, 2] > 0,
-                              hx, hy, p.anisotropy)
+        cx_, cy_ = _repulsion(
+            rx, ry, d, gap, p.agent_strength, p.agent_range, circles[:, None, :, 2] > 0, hx, hy, p.anisotropy
+        )
         fx, fy = fx + cx_, fy + cy_
 
     # Walls: from the closest point of every segment, isotropic.
@@ -107,7 +120,9 @@ def social_force_step(pos: np.ndarray, vel: np.ndarray, goal: np.ndarray, v_pref
     new_speed = np.sqrt(nvx * nvx + nvy * nvy)
     scale = np.where(active, np.minimum(1.0, v_pref / np.maximum(new_speed, 1e-9)), 0.0)
     nvx, nvy = nvx * scale, nvy * scale
-    nx, ny = _project(px + nvx * dt, py + nvy * dt, radius, active, segments, pillars, p.projection_iterations)
+    nx, ny = _project(
+        px + nvx * dt, py + nvy * dt, radius, active, segments, pillars, p.projection_iterations
+    )
     new_pos = np.stack([nx, ny], axis=-1)
     # The velocity is what the agent actually did, projection included.
     return new_pos, np.where(active[..., None], (new_pos - pos) / dt, 0.0)

@@ -87,19 +87,26 @@ class StaticMap:
                 segs.extend(_closed(shape.corners()))
             elif isinstance(shape, Circle) and shape.wall:
                 k = np.arange(CIRCLE_WALL_SIDES) * (2.0 * math.pi / CIRCLE_WALL_SIDES)
-                pts = zip(shape.center[0] + shape.radius * np.cos(k), shape.center[1] + shape.radius * np.sin(k),
-                          strict=True)
+                pts = zip(
+                    shape.center[0] + shape.radius * np.cos(k),
+                    shape.center[1] + shape.radius * np.sin(k),
+                    strict=True,
+                )
                 segs.extend(_closed([(float(x), float(y)) for x, y in pts]))
             elif isinstance(shape, Circle):
                 circles.append((*shape.center, shape.radius))
             else:
                 raise TypeError(f"not a shape: {shape!r}")
-        return StaticMap(np.array(segs, dtype=np.float64).reshape(-1, 4),
-                         np.array(circles, dtype=np.float64).reshape(-1, 3))
+        return StaticMap(
+            np.array(segs, dtype=np.float64).reshape(-1, 4),
+            np.array(circles, dtype=np.float64).reshape(-1, 3),
+        )
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """(N, 2) points -> (N,) distance to the nearest segment or pillar surface (0 inside a pillar)."""
-        return static_distance(np.asarray(points, dtype=np.float64).reshape(-1, 2), self.segments, self.circles)
+        return static_distance(
+            np.asarray(points, dtype=np.float64).reshape(-1, 2), self.segments, self.circles
+        )
 
 
 def segment_distance(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
@@ -140,7 +147,8 @@ def segments_cross(p: np.ndarray, q: np.ndarray, segments: np.ndarray) -> np.nda
 
 
 def segment_hits_circles(p: np.ndarray, q: np.ndarray, centers: np.ndarray, radii) -> np.ndarray:
-    """(N, 2), (N, 2), (N, C, 2) or (C, 2), radii (C,) or (N, C) -> (N,) whether p-q passes through a circle."""
+    """(N, 2), (N, 2), (N, C, 2) or (C, 2), radii (C,) or (N, C) -> (N,) whether p-q passes through a
+    circle."""
     centers = np.broadcast_to(centers, (len(p), *np.shape(centers)[-2:]))
     if centers.shape[1] == 0:
         return np.zeros(len(p), dtype=bool)

@@ -8,8 +8,15 @@ from __future__ import annotations
 import numpy as np
 
 
-def limit_velocity(command: np.ndarray, current: np.ndarray, v_max: float, w_max: float, a_max: float,
-                   alpha_max: float, dt: float) -> np.ndarray:
+def limit_velocity(
+    command: np.ndarray,
+    current: np.ndarray,
+    v_max: float,
+    w_max: float,
+    a_max: float,
+    alpha_max: float,
+    dt: float,
+) -> np.ndarray:
     """The (v, w) the wheels reach after one period: the command clipped to v in [0, v_max],
     |w| <= w_max, then approached from `current` no faster than a_max and alpha_max allow."""
     cmd = np.nan_to_num(np.asarray(command, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
@@ -29,10 +36,10 @@ def integrate_arc(pose: np.ndarray, velocity: np.ndarray, dt: float) -> np.ndarr
     x, y, th = pose[..., 0], pose[..., 1], pose[..., 2]
     v, w = velocity[..., 0], velocity[..., 1]
     th1 = th + w * dt
-    straight = np.abs(w) < 1e-9
+    straight = np.abs(w) < 1e-6
     w_safe = np.where(straight, 1.0, w)
-    # Arc: x' = x + v/w (sin th1 - sin th), y' = y - v/w (cos th1 - cos th); the straight limit uses the
-    # midpoint heading, which is the first-order expansion of the same formula.
+    # Arc: x' = x + v/w (sin th1 - sin th), y' = y - v/w (cos th1 - cos th). For |w| < 1e-6 that difference
+    # cancels catastrophically; the straight limit with the midpoint heading is then exact to O(v dt (w dt)^2).
     dx = np.where(straight, v * dt * np.cos(th + 0.5 * w * dt), v / w_safe * (np.sin(th1) - np.sin(th)))
     dy = np.where(straight, v * dt * np.sin(th + 0.5 * w * dt), -v / w_safe * (np.cos(th1) - np.cos(th)))
     out = np.empty(np.shape(pose))
@@ -45,5 +52,6 @@ def integrate_arc(pose: np.ndarray, velocity: np.ndarray, dt: float) -> np.ndarr
 def wheel_speeds(velocity: np.ndarray, wheel_radius: float, track_width: float) -> np.ndarray:
     """(..., 2) body (v, w) -> (..., 2) wheel angular speeds (left, right), rad/s."""
     v, w = velocity[..., 0], velocity[..., 1]
-    return np.stack([(v - 0.5 * track_width * w) / wheel_radius, (v + 0.5 * track_width * w) / wheel_radius],
-                    axis=-1)
+    return np.stack(
+        [(v - 0.5 * track_width * w) / wheel_radius, (v + 0.5 * track_width * w) / wheel_radius], axis=-1
+    )

@@ -1,11 +1,12 @@
 """Ray casting against segments and circles.
 
-`cast_rays` is the plain numpy reference: every ray against every primitive, easy to check by eye; the analytic
-tests run against it and against the fast kernel. `scan_batch` is the fast path for B worlds x R lidars: numba,
-because the brute force costs ~6 M ray-primitive tests per batch step (64 worlds x 3 robots x 360 beams x ~80
-primitives) and runs at a few steps per second in numpy. The kernel culls in two ways: a primitive farther than
-the range is skipped, and a primitive only tests the beams inside the angular interval it covers as seen from the
-sensor (a 1 m box 5 m away covers ~12 of 360 beams), which cuts the work by about 20x.
+`cast_rays` is the plain numpy reference: every ray against every primitive, easy to check by eye; the
+analytic tests run against it and against the fast kernel. `scan_batch` is the fast path for B worlds x R
+lidars: numba, because the brute force costs ~6 M ray-primitive tests per batch step (64 worlds x 3 robots x
+360 beams x ~80 primitives) and runs at a few steps per second in numpy. The kernel culls in two ways: a
+primitive farther than the range is skipped, and a primitive only tests the beams inside the angular interval
+it covers as seen from the sensor (a 1 m box 5 m away covers ~12 of 360 beams), which cuts the work by about
+20x.
 """
 
 from __future__ import annotations
@@ -18,8 +19,9 @@ import numpy as np
 TWO_PI = 2.0 * math.pi
 
 
-def cast_rays(origins: np.ndarray, angles: np.ndarray, segments: np.ndarray, circles: np.ndarray,
-              range_max: float) -> np.ndarray:
+def cast_rays(
+    origins: np.ndarray, angles: np.ndarray, segments: np.ndarray, circles: np.ndarray, range_max: float
+) -> np.ndarray:
     """Distance along each ray to the first hit, inf when nothing is hit within `range_max`.
 
     origins (N, 2), angles (N,) in the world frame, segments (S, 4), circles (C, 3) as cx, cy, r.
@@ -61,8 +63,9 @@ def _beam_span(rel_start, span, inc, beams):
 
 
 @numba.njit(cache=True)
-def _scan_one(sx, sy, cos_b, sin_b, segs, nseg, circ, ncirc, owner, self_id, amin, inc, heading, beams,
-              range_max, out):
+def _scan_one(
+    sx, sy, cos_b, sin_b, segs, nseg, circ, ncirc, owner, self_id, amin, inc, heading, beams, range_max, out
+):
     for j in range(nseg):
         x1 = segs[j, 0] - sx
         y1 = segs[j, 1] - sy
@@ -135,15 +138,40 @@ def _scan_batch(poses, segs, nseg, circ, ncirc, owner, amin, inc, beams, range_m
                 cos_b[k] = math.cos(a)
                 sin_b[k] = math.sin(a)
                 buf[k] = np.inf
-            _scan_one(sx, sy, cos_b, sin_b, segs[b], nseg[b], circ[b], ncirc[b], owner[b], i, amin, inc, th,
-                      beams, range_max, buf)
+            _scan_one(
+                sx,
+                sy,
+                cos_b,
+                sin_b,
+                segs[b],
+                nseg[b],
+                circ[b],
+                ncirc[b],
+                owner[b],
+                i,
+                amin,
+                inc,
+                th,
+                beams,
+                range_max,
+                buf,
+            )
             for k in range(beams):
                 out[b, i, k] = buf[k] if buf[k] <= range_max else np.inf
 
 
-def scan_batch(sensor_poses: np.ndarray, segments: np.ndarray, n_segments: np.ndarray, circles: np.ndarray,
-               n_circles: np.ndarray, owner: np.ndarray, angle_min: float, angle_increment: float, beams: int,
-               range_max: float) -> np.ndarray:
+def scan_batch(
+    sensor_poses: np.ndarray,
+    segments: np.ndarray,
+    n_segments: np.ndarray,
+    circles: np.ndarray,
+    n_circles: np.ndarray,
+    owner: np.ndarray,
+    angle_min: float,
+    angle_increment: float,
+    beams: int,
+    range_max: float,
+) -> np.ndarray:
     """Noise-free ranges (B, R, beams) float32, inf = no return.
 
     sensor_poses (B, R, 3) in the world frame; segments (B, S, 4) of which the first n_segments[b] are real;
@@ -151,9 +179,17 @@ def scan_batch(sensor_poses: np.ndarray, segments: np.ndarray, n_segments: np.nd
     index whose body a circle is (that robot's lidar ignores it), -1 for everything else.
     """
     out = np.empty((sensor_poses.shape[0], sensor_poses.shape[1], beams), dtype=np.float32)
-    _scan_batch(np.ascontiguousarray(sensor_poses, dtype=np.float64),
-                np.ascontiguousarray(segments, dtype=np.float64), np.ascontiguousarray(n_segments, dtype=np.int64),
-                np.ascontiguousarray(circles, dtype=np.float64), np.ascontiguousarray(n_circles, dtype=np.int64),
-                np.ascontiguousarray(owner, dtype=np.int64), float(angle_min), float(angle_increment), int(beams),
-                float(range_max), out)
+    _scan_batch(
+        np.ascontiguousarray(sensor_poses, dtype=np.float64),
+        np.ascontiguousarray(segments, dtype=np.float64),
+        np.ascontiguousarray(n_segments, dtype=np.int64),
+        np.ascontiguousarray(circles, dtype=np.float64),
+        np.ascontiguousarray(n_circles, dtype=np.int64),
+        np.ascontiguousarray(owner, dtype=np.int64),
+        float(angle_min),
+        float(angle_increment),
+        int(beams),
+        float(range_max),
+        out,
+    )
     return out

@@ -32,12 +32,27 @@ class Recorder:
 
     def add(self, world: World, info: StepInfo) -> None:
         self._ped_radius = world.pedestrian_radius
-        self._rows.append((world.time, world.robot_poses, world.target_pose.copy(), world.pedestrian_positions,
-                           world.scripted_robot_positions, info.kinds.copy()))
+        self._rows.append(
+            (
+                world.time,
+                world.robot_poses,
+                world.target_pose.copy(),
+                world.pedestrian_positions,
+                world.scripted_robot_positions,
+                info.kinds.copy(),
+            )
+        )
 
     def record(self) -> EpisodeRecord:
         if not self._rows:
             raise ValueError("nothing recorded")
         cols = list(zip(*self._rows, strict=True))
-        return EpisodeRecord(np.array(cols[0]), np.stack(cols[1]), np.stack(cols[2]), np.stack(cols[3]),
-                             self._ped_radius, np.stack(cols[4]), np.stack(cols[5]))
+        return EpisodeRecord(
+            np.array(cols[0]),
+            np.stack(cols[1]),
+            np.stack(cols[2]),
+            np.stack(cols[3]),
+            self._ped_radius,
+            np.stack(cols[4]),
+            np.stack(cols[5]),
+        )

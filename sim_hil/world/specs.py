@@ -1,6 +1,7 @@
 """The simulated robot's hardware: body, drive limits (the paper's action ranges), lidar and encoders.
 
-Frozen dataclasses made with `msgs.config.param`, so a scenario's `[robot]` table is validated like any config.
+Frozen dataclasses made with `msgs.config.param`, so a scenario's `[robot]` table is validated like any
+config.
 """
 
 from __future__ import annotations
@@ -14,8 +15,9 @@ from msgs.geometry import Pose2D
 
 @dataclass(frozen=True, slots=True)
 class LidarSpec:
-    fov: float = param(2.0 * math.pi, "field of view, centred on the lidar's x axis", "rad", lo=0.01,
-                       hi=2.0 * math.pi)
+    fov: float = param(
+        2.0 * math.pi, "field of view, centred on the lidar's x axis", "rad", lo=0.01, hi=2.0 * math.pi
+    )
     beams: int = param(360, "beams per revolution", lo=2, hi=8192)
     range_min: float = param(0.1, "returns nearer than this are invalid (inf)", "m", lo=0.0)
     range_max: float = param(10.0, "returns farther than this are invalid (inf)", "m", lo=0.1)
@@ -41,10 +43,12 @@ class LidarSpec:
 @dataclass(frozen=True, slots=True)
 class EncoderSpec:
     noise_std: float = param(0.02, "white noise on each wheel's measured speed", "rad/s", lo=0.0)
-    slip_std: float = param(0.02, "per-step multiplicative slip on each wheel's travel (fraction)", lo=0.0,
-                            hi=0.5)
-    radius_error_std: float = param(0.005, "per-episode wheel radius error (fraction): odometry drifts", lo=0.0,
-                                    hi=0.1)
+    slip_std: float = param(
+        0.02, "per-step multiplicative slip on each wheel's travel (fraction)", lo=0.0, hi=0.5
+    )
+    radius_error_std: float = param(
+        0.005, "per-episode wheel radius error (fraction): odometry drifts", lo=0.0, hi=0.1
+    )
 
 
 @dataclass(frozen=True, slots=True)

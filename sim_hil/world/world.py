@@ -25,8 +25,14 @@ class StepInfo:
 
 
 class World:
-    def __init__(self, scenario: Scenario, seed: int = 0, n_robots: int | None = None,
-                 robot_spec: RobotSpec | None = None, crowd: SocialForceParams | None = None):
+    def __init__(
+        self,
+        scenario: Scenario,
+        seed: int = 0,
+        n_robots: int | None = None,
+        robot_spec: RobotSpec | None = None,
+        crowd: SocialForceParams | None = None,
+    ):
         self.batch = BatchWorld([scenario], seed=seed, n_robots=n_robots, robot_spec=robot_spec, crowd=crowd)
         self.scenario = scenario
         self.dt = self.batch.dt
@@ -59,15 +65,27 @@ class World:
     def scan(self, i: int) -> LaserScan:
         """Robot i's lidar at `time`, in its `laser` frame (mount: robot_spec.lidar.mount)."""
         lidar = self.robot_spec.lidar
-        return LaserScan(stamp=self.time, angle_min=lidar.angle_min, angle_increment=lidar.angle_increment,
-                         range_min=lidar.range_min, range_max=lidar.range_max,
-                         ranges=self.scan_ranges()[i].copy(), time_increment=0.0, scan_time=1.0 / lidar.rate_hz,
-                         frame_id="laser")
+        return LaserScan(
+            stamp=self.time,
+            angle_min=lidar.angle_min,
+            angle_increment=lidar.angle_increment,
+            range_min=lidar.range_min,
+            range_max=lidar.range_max,
+            ranges=self.scan_ranges()[i].copy(),
+            time_increment=0.0,
+            scan_time=1.0 / lidar.rate_hz,
+            frame_id="laser",
+        )
 
     def wheel_state(self, i: int) -> WheelState:
         b = self.batch
-        return WheelState(self.time, float(b.wheel_positions[0, i, 0]), float(b.wheel_positions[0, i, 1]),
-                          float(b.wheel_velocities[0, i, 0]), float(b.wheel_velocities[0, i, 1]))
+        return WheelState(
+            self.time,
+            float(b.wheel_positions[0, i, 0]),
+            float(b.wheel_positions[0, i, 1]),
+            float(b.wheel_velocities[0, i, 0]),
+            float(b.wheel_velocities[0, i, 1]),
+        )
 
     # ----- ground truth -----------------------------------------------------------------------------------
     @property

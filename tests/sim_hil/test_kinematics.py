@@ -11,8 +11,14 @@ from sim_hil.world.specs import RobotSpec
 
 SPEC = RobotSpec()
 DT = 0.1
-commands = st.lists(st.tuples(st.floats(allow_nan=True, allow_infinity=True, width=32),
-                              st.floats(allow_nan=True, allow_infinity=True, width=32)), min_size=1, max_size=60)
+commands = st.lists(
+    st.tuples(
+        st.floats(allow_nan=True, allow_infinity=True, width=32),
+        st.floats(allow_nan=True, allow_infinity=True, width=32),
+    ),
+    min_size=1,
+    max_size=60,
+)
 
 
 @settings(max_examples=200, deadline=None)

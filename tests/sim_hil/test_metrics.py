@@ -96,7 +96,14 @@ def test_collision_events_count_rising_edges_by_kind():
     c[4, 0, 0] = True  # and again later: a second
     c[0, 1, 1] = True  # robot 1 touches a pedestrian at the first step
     counts = collision_counts(c)
-    assert counts == {"obstacle": 2, "pedestrian": 1, "robot": 0, "target": 0, "total": 3, "robots_collided": 2}
+    assert counts == {
+        "obstacle": 2,
+        "pedestrian": 1,
+        "robot": 0,
+        "target": 0,
+        "total": 3,
+        "robots_collided": 2,
+    }
 
 
 def test_catch_succeeds_at_the_first_step_within_reach_unless_it_collided_first():

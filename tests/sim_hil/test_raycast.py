@@ -17,8 +17,18 @@ def kernel_rays(origin, angles, segments, circles, range_max=10.0):
     segs = np.asarray(segments, dtype=np.float64).reshape(1, -1, 4)
     circ = np.asarray(circles, dtype=np.float64).reshape(1, -1, 3)
     pose = np.array([[[origin[0], origin[1], 0.0]]])
-    out = scan_batch(pose, segs, np.array([segs.shape[1]]), circ, np.array([circ.shape[1]]),
-                     np.full((1, circ.shape[1]), -1), angles[0], inc, len(angles), range_max)
+    out = scan_batch(
+        pose,
+        segs,
+        np.array([segs.shape[1]]),
+        circ,
+        np.array([circ.shape[1]]),
+        np.full((1, circ.shape[1]), -1),
+        angles[0],
+        inc,
+        len(angles),
+        range_max,
+    )
     return out[0, 0].astype(np.float64)
 
 
@@ -99,8 +109,18 @@ def test_kernel_matches_reference_on_random_scenes():
         angles = th - math.pi + inc * np.arange(beams)
         keep = np.linalg.norm(circ[:, :2] - (x, y), axis=1) > circ[:, 2]
         ref = cast_rays(np.tile((x, y), (beams, 1)), angles, segs, circ[keep], 8.0)
-        fast = scan_batch(np.array([[[x, y, th]]]), segs[None], np.array([15]), circ[None], np.array([8]),
-                          np.full((1, 8), -1), -math.pi, inc, beams, 8.0)[0, 0]
+        fast = scan_batch(
+            np.array([[[x, y, th]]]),
+            segs[None],
+            np.array([15]),
+            circ[None],
+            np.array([8]),
+            np.full((1, 8), -1),
+            -math.pi,
+            inc,
+            beams,
+            8.0,
+        )[0, 0]
         np.testing.assert_array_equal(np.isinf(ref), np.isinf(fast))
         np.testing.assert_allclose(fast[np.isfinite(fast)], ref[np.isfinite(ref)], atol=1e-5)
 
@@ -109,8 +129,18 @@ def test_a_lidar_ignores_its_own_body_but_sees_another_robot():
     circ = np.array([[[0.0, 0.0, 0.2], [3.0, 0.0, 0.2]]])
     owner = np.array([[0, 1]])
     poses = np.array([[[0.0, 0.0, 0.0], [3.0, 0.0, math.pi]]])
-    out = scan_batch(poses, np.zeros((1, 0, 4)), np.array([0]), circ, np.array([2]), owner, -math.pi,
-                     2 * math.pi / 360, 360, 10.0)
+    out = scan_batch(
+        poses,
+        np.zeros((1, 0, 4)),
+        np.array([0]),
+        circ,
+        np.array([2]),
+        owner,
+        -math.pi,
+        2 * math.pi / 360,
+        360,
+        10.0,
+    )
     assert out[0, 0, 180] == pytest.approx(2.8, abs=MM)  # beam 180 points along +x
     assert out[0, 1, 180] == pytest.approx(2.8, abs=MM)
     assert np.isinf(out[0, 0, 0])  # nothing behind robot 0: it does not see itself

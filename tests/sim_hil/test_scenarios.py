@@ -38,9 +38,12 @@ def test_corridor_is_narrower_than_the_comfort_band():
 def test_circle_is_a_ring_around_a_pillar():
     w = World(load_scenario("circle"), seed=0)
     assert w.static_distance(np.array([[0.0, 0.0]]))[0] == 0.0  # inside the pillar
-    # Mid-ring, 1.5 m from both; the round wall is a 64-gon, up to r (1 - cos(pi / 64)) = 6 mm inside the circle.
+    # Mid-ring, 1.5 m from both; the round wall is a 64-gon, up to r (1 - cos(pi / 64)) = 6 mm inside the
+    # circle.
     chord_error = 5.0 * (1.0 - math.cos(math.pi / CIRCLE_WALL_SIDES))
-    assert w.static_distance(np.array([[3.5, 0.0]]))[0] == pytest.approx(1.5 - chord_error / 2, abs=chord_error / 2)
+    assert w.static_distance(np.array([[3.5, 0.0]]))[0] == pytest.approx(
+        1.5 - chord_error / 2, abs=chord_error / 2
+    )
     assert not w.line_of_sight((3.5, 0.0), (-3.5, 0.0))  # the pillar blocks the far side
 
 
@@ -65,16 +68,19 @@ def minimal(**over):
     return data
 
 
-@pytest.mark.parametrize("data, key", [
-    (minimal(target={"start": [2, 2, 0], "speed": 0.5}), "target.speed"),
-    (minimal(shapes=[{"type": "blob"}]), "shapes[0].type"),
-    (minimal(shapes=[{"type": "circle", "center": [1, 1]}]), "shapes[0].radius"),
-    (minimal(colour="red"), "colour"),
-    (minimal(robots=[{"pose": [1, 1]}]), "robots[0].pose"),
-    (minimal(pedestrians={"count": 3}), "pedestrians.spawn_regions"),
-    (minimal(robot={"v_max": -1.0}), "robot.v_max"),
-    (minimal(bounds=[5, 0, 0, 5]), "bounds"),
-])
+@pytest.mark.parametrize(
+    "data, key",
+    [
+        (minimal(target={"start": [2, 2, 0], "speed": 0.5}), "target.speed"),
+        (minimal(shapes=[{"type": "blob"}]), "shapes[0].type"),
+        (minimal(shapes=[{"type": "circle", "center": [1, 1]}]), "shapes[0].radius"),
+        (minimal(colour="red"), "colour"),
+        (minimal(robots=[{"pose": [1, 1]}]), "robots[0].pose"),
+        (minimal(pedestrians={"count": 3}), "pedestrians.spawn_regions"),
+        (minimal(robot={"v_max": -1.0}), "robot.v_max"),
+        (minimal(bounds=[5, 0, 0, 5]), "bounds"),
+    ],
+)
 def test_bad_scenario_is_rejected_naming_the_key(data, key):
     with pytest.raises(ScenarioError if key != "robot.v_max" else ValueError, match=key.replace("[", r"\[")):
         parse_scenario(data)
@@ -86,8 +92,11 @@ def test_unknown_name_lists_the_shipped_ones():
 
 
 def test_random_scenario_is_reproducible_and_varies_per_seed():
-    a, b, c = random_scenario(5, n_robots=3, n_pedestrians=4), random_scenario(5, n_robots=3, n_pedestrians=4), \
-        random_scenario(6, n_robots=3)
+    a, b, c = (
+        random_scenario(5, n_robots=3, n_pedestrians=4),
+        random_scenario(5, n_robots=3, n_pedestrians=4),
+        random_scenario(6, n_robots=3),
+    )
     assert np.array_equal(a.static_map().segments, b.static_map().segments)
     assert not np.array_equal(a.static_map().segments, c.static_map().segments)
     assert len(a.robots) == 3 and a.pedestrians.count == 4

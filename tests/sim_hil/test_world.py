@@ -40,8 +40,12 @@ def test_robot_driven_into_a_wall_collides_at_the_hand_computed_step():
 
 
 def test_collisions_with_pedestrian_robot_and_target_have_their_kind():
-    robots = [{"pose": [0.0, 0.0, 0.0]}, {"pose": [0.0, 3.0, 0.0]}, {"pose": [0.0, 6.0, 0.0]},
-              {"pose": [2.0, 6.0, math.pi]}]
+    robots = [
+        {"pose": [0.0, 0.0, 0.0]},
+        {"pose": [0.0, 3.0, 0.0]},
+        {"pose": [0.0, 6.0, 0.0]},
+        {"pose": [2.0, 6.0, math.pi]},
+    ]
     peds = {"count": 1, "spawn_regions": [[1.0, -0.05, 1.01, 0.05]], "speed": [0.0, 0.0], "radius": 0.25}
     sc = scene(shapes=[], robots=robots, pedestrians=peds, target={"start": [1.0, 3.0, 0.0], "speed": 0.0})
     w = World(sc, seed=0, robot_spec=EXACT)
@@ -69,8 +73,16 @@ def run_episode(name, seed, steps=80, n_robots=3):
         cmd = np.column_stack([rng.uniform(0, 0.7, n_robots), rng.uniform(-1.5, 1.5, n_robots)])
         info = w.step(cmd)
         ws = w.wheel_state(1)
-        out.append((w.robot_poses, w.target_pose, w.pedestrian_positions, w.scan_ranges().copy(), info.kinds,
-                    np.array([ws.left_position, ws.right_position, ws.left_velocity, ws.right_velocity])))
+        out.append(
+            (
+                w.robot_poses,
+                w.target_pose,
+                w.pedestrian_positions,
+                w.scan_ranges().copy(),
+                info.kinds,
+                np.array([ws.left_position, ws.right_position, ws.left_velocity, ws.right_velocity]),
+            )
+        )
     return out
 
 
@@ -119,8 +131,9 @@ def test_lidar_reads_a_wall_and_the_target_at_their_distance_from_the_mount():
     # The target (r = 0.25) at (0, -1.5); the beam straight down from the mount at x = 0.05 enters its circle
     # at y = -1.5 + sqrt(r^2 - 0.05^2); the nearest return anywhere is the centre distance minus r.
     assert scan.ranges[right] == pytest.approx(1.5 - math.sqrt(0.25**2 - mount_x**2), abs=1e-3)
-    assert float(np.min(scan.ranges[right - 5:right + 6])) == pytest.approx(math.hypot(1.5, mount_x) - 0.25,
-                                                                           abs=1e-3)
+    assert float(np.min(scan.ranges[right - 5 : right + 6])) == pytest.approx(
+        math.hypot(1.5, mount_x) - 0.25, abs=1e-3
+    )
     assert scan.frame_id == "laser" and scan.stamp == w.time and len(scan.ranges) == 360
 
 
