@@ -39,7 +39,7 @@ def integrate_arc(pose: np.ndarray, velocity: np.ndarray, dt: float) -> np.ndarr
     straight = np.abs(w) < 1e-6
     w_safe = np.where(straight, 1.0, w)
     # Arc: x' = x + v/w (sin th1 - sin th), y' = y - v/w (cos th1 - cos th). For |w| < 1e-6 that difference
-    # cancels catastrophically; the straight limit with the midpoint heading is then exact to O(v dt (w dt)^2).
+    # cancels badly; the straight limit with the midpoint heading is then exact to O(v dt (w dt)^2).
     dx = np.where(straight, v * dt * np.cos(th + 0.5 * w * dt), v / w_safe * (np.sin(th1) - np.sin(th)))
     dy = np.where(straight, v * dt * np.sin(th + 0.5 * w * dt), -v / w_safe * (np.cos(th1) - np.cos(th)))
     out = np.empty(np.shape(pose))
