@@ -1,6 +1,7 @@
 """`follow-onboard check --config robot.toml`: what a technician runs first on a new robot.
 
-Probes the lidar (info, health, one full scan) and the motor controllers (the CAN channel, both axes' heartbeat,
+Probes the lidar (info, health, one full scan) and the motor controllers (the CAN channel, both axes'
+heartbeat,
 state, errors and encoder estimates) from the [lidar] and [motors] tables, prints one PASS/FAIL line per probe
 and exits non-zero if any probe failed. It never arms the axes.
 """
@@ -54,10 +55,18 @@ def probe_lidar(cfg: LidarDriverConfig, report: Report, scan_timeout: float = 2.
         if hasattr(driver, "info"):
             try:
                 info = driver.info()
-                report(True, "lidar info", f"model {info.model:#04x} firmware {info.firmware[0]}.{info.firmware[1]:02d}"
-                                           f" hardware {info.hardware} serial {info.serial}")
+                report(
+                    True,
+                    "lidar info",
+                    f"model {info.model:#04x} firmware {info.firmware[0]}.{info.firmware[1]:02d}"
+                    f" hardware {info.hardware} serial {info.serial}",
+                )
                 health = driver.health()
-                report(health.status != "ERROR", "lidar health", f"{health.status} (error code {health.error_code})")
+                report(
+                    health.status != "ERROR",
+                    "lidar health",
+                    f"{health.status} (error code {health.error_code})",
+                )
             except DriverError as exc:
                 report(False, "lidar info", str(exc))
         deadline = time.monotonic() + scan_timeout
@@ -65,12 +74,20 @@ def probe_lidar(cfg: LidarDriverConfig, report: Report, scan_timeout: float = 2.
         while scan is None and time.monotonic() < deadline:
             scan = driver.read_scan(timeout=min(0.5, max(0.01, deadline - time.monotonic())))
         if scan is None:
-            report(False, "lidar scan", f"no full revolution in {scan_timeout:.1f} s ({driver.last_error or 'no data'})")
+            report(
+                False,
+                "lidar scan",
+                f"no full revolution in {scan_timeout:.1f} s ({driver.last_error or 'no data'})",
+            )
             return
         valid = np.isfinite(scan.ranges)
         nearest = float(scan.ranges[valid].min()) if valid.any() else math.inf
-        report(bool(valid.any()), "lidar scan", f"{int(valid.sum())}/{len(scan.ranges)} beams with a return, "
-                                                f"{1.0 / scan.scan_time:.1f} Hz, nearest {nearest:.3f} m")
+        report(
+            bool(valid.any()),
+            "lidar scan",
+            f"{int(valid.sum())}/{len(scan.ranges)} beams with a return, "
+            f"{1.0 / scan.scan_time:.1f} Hz, nearest {nearest:.3f} m",
+        )
     finally:
         driver.close()
 
@@ -95,11 +112,17 @@ def probe_motors(cfg: MotorDriverConfig, report: Report, listen: float = 0.5) ->
                 report(False, name, f"no heartbeat in {listen:.1f} s")
                 continue
             errors = axis_error_names(axis.error, cfg.firmware)
-            report(not errors, name, f"state {axis.state_name()}, errors {'|'.join(errors) or 'none'}, "
-                                     f"{axis.heartbeats} heartbeats, {axis.estimates} estimates, "
-                                     f"position {axis.position:.3f} turns")
+            report(
+                not errors,
+                name,
+                f"state {axis.state_name()}, errors {'|'.join(errors) or 'none'}, "
+                f"{axis.heartbeats} heartbeats, {axis.estimates} estimates, "
+                f"position {axis.position:.3f} turns",
+            )
         bus_faults = [f for f in motors.faults if f.startswith("bus")]
-        report(not bus_faults, "can bus", "; ".join(bus_faults) or f"no errors ({motors.malformed} malformed)")
+        report(
+            not bus_faults, "can bus", "; ".join(bus_faults) or f"no errors ({motors.malformed} malformed)"
+        )
     finally:
         motors.close()
 
@@ -108,7 +131,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", required=True, help="robot TOML with [lidar] and [motors] tables")
     parser.add_argument("--skip-lidar", action="store_true", help="do not probe the lidar")
     parser.add_argument("--skip-motors", action="store_true", help="do not probe the motor controllers")
-    parser.add_argument("--scan-timeout", type=float, default=2.0, help="wait this long for one full scan (s)")
+    parser.add_argument(
+        "--scan-timeout", type=float, default=2.0, help="wait this long for one full scan (s)"
+    )
 
 
 def run(args: argparse.Namespace, out=sys.stdout) -> int:

@@ -1,6 +1,7 @@
 """Hardware drivers: serial lidars and CAN motor controllers, picked by name from BACKENDS (python-can style).
 
-A backend's module is imported only when chosen, so a missing vendor library matters only to the robot using it.
+A backend's module is imported only when chosen, so a missing vendor library matters only to the robot
+using it.
 """
 
 from __future__ import annotations
@@ -41,5 +42,16 @@ def make_motors(cfg: MotorDriverConfig, clock: Callable[[], float] = time.time):
     return backend(cfg.driver)(cfg, clock=clock)
 
 
-__all__ = ["BACKENDS", "DeviceFault", "DeviceUnavailable", "DriverError", "DriverTimeout", "LidarDriverConfig",
-           "MotorDriverConfig", "ProtocolError", "backend", "make_lidar", "make_motors"]
+__all__ = [
+    "BACKENDS",
+    "DeviceFault",
+    "DeviceUnavailable",
+    "DriverError",
+    "DriverTimeout",
+    "LidarDriverConfig",
+    "MotorDriverConfig",
+    "ProtocolError",
+    "backend",
+    "make_lidar",
+    "make_motors",
+]

@@ -1,4 +1,5 @@
-"""The driver error family. Everything a driver raises is a DriverError; bad bytes never escape as anything else."""
+"""The driver error family. Everything a driver raises is a DriverError; bad bytes never escape as anything
+else."""
 
 
 class DriverError(Exception):
@@ -14,7 +15,8 @@ class DriverTimeout(DriverError):
 
 
 class ProtocolError(DriverError):
-    """The device answered with bytes that do not fit the protocol (bad descriptor, bad checksum, bad length)."""
+    """The device answered with bytes that do not fit the protocol (bad descriptor, bad checksum, bad
+    length)."""
 
 
 class DeviceFault(DriverError):

@@ -1,4 +1,5 @@
-"""LDROBOT LD06 / LD19 driver on the shared lidar shell. The device streams on power-up; there are no commands."""
+"""LDROBOT LD06 / LD19 driver on the shared lidar shell. The device streams on power-up; there are no
+commands."""
 
 from __future__ import annotations
 

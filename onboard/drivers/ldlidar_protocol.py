@@ -3,7 +3,8 @@
 One 47-byte packet, little-endian, 230400 baud, 8N1, streamed without any host command:
 
     0x54 | 0x2C (ver_len: type 1, 12 points) | speed u16 deg/s | start_angle u16 0.01 deg
-    | 12 x (distance u16 mm, intensity u8) | end_angle u16 0.01 deg | timestamp u16 ms (wraps at 30000) | CRC-8
+    | 12 x (distance u16 mm, intensity u8) | end_angle u16 0.01 deg | timestamp u16 ms (wraps at 30000) |
+    CRC-8
 
 CRC-8 over the first 46 bytes: polynomial 0x4D, initial value 0, no reflection, no final xor. The angle of
 point i is interpolated linearly from start to end angle (manual, "point cloud data analysis").
@@ -70,16 +71,23 @@ def decode_packet(packet: bytes) -> LdPacket:
         raise ProtocolError(f"ld packet: CRC {packet[-1]:#04x} != computed {crc:#04x}")
     fields = _BODY.unpack_from(packet)
     speed, start = fields[2], fields[3]
-    points = fields[4:4 + 2 * POINTS]
+    points = fields[4 : 4 + 2 * POINTS]
     end, stamp = fields[4 + 2 * POINTS], fields[5 + 2 * POINTS]
     if start >= 36000 or end >= 36000:
         raise ProtocolError(f"ld packet: angle out of range (start {start}, end {end})")
-    return LdPacket(speed_dps=speed, start_angle=start / 100.0, end_angle=end / 100.0, timestamp_ms=stamp,
-                    distances_mm=tuple(points[0::2]), intensities=tuple(points[1::2]))
+    return LdPacket(
+        speed_dps=speed,
+        start_angle=start / 100.0,
+        end_angle=end / 100.0,
+        timestamp_ms=stamp,
+        distances_mm=tuple(points[0::2]),
+        intensities=tuple(points[1::2]),
+    )
 
 
 class LdPacketParser:
-    """Splits an arbitrary byte stream into valid packets. Garbage and corrupt packets are skipped, and counted."""
+    """Splits an arbitrary byte stream into valid packets. Garbage and corrupt packets are skipped, and
+    counted."""
 
     def __init__(self) -> None:
         self._buf = bytearray()
@@ -96,7 +104,7 @@ class LdPacketParser:
                 # Keep a trailing 0x54: it may be the first half of the next header.
                 keep = 1 if buf and buf[-1] == HEADER else 0
                 self.skipped_bytes += len(buf) - keep
-                del buf[:len(buf) - keep]
+                del buf[: len(buf) - keep]
                 break
             if i:
                 self.skipped_bytes += i

@@ -20,7 +20,8 @@ from onboard.drivers.revolution import RevolutionAssembler
 
 log = logging.getLogger(__name__)
 
-# pyserial raises SerialException, or OSError straight from the tty (EIO once a pty master or USB device is gone).
+# pyserial raises SerialException, or OSError straight from the tty (EIO once a pty master or USB device is
+# gone).
 PORT_ERRORS = (serial.SerialException, OSError)
 
 
@@ -62,13 +63,18 @@ class LidarDriver(ABC):
 
     # -- the shared shell --------------------------------------------------------------------------------
     def open(self) -> None:
-        """Open the port. Raises DeviceUnavailable if it cannot; after that, losses are handled by read_scan."""
+        """Open the port. Raises DeviceUnavailable if it cannot; after that, losses are handled by
+        read_scan."""
         self._open_port()
 
     def _open_port(self) -> None:
         try:
-            port = serial.serial_for_url(self.cfg.port, baudrate=self.cfg.baud_rate, timeout=self.cfg.read_timeout,
-                                         write_timeout=self.cfg.request_timeout)
+            port = serial.serial_for_url(
+                self.cfg.port,
+                baudrate=self.cfg.baud_rate,
+                timeout=self.cfg.read_timeout,
+                write_timeout=self.cfg.request_timeout,
+            )
             port.reset_input_buffer()
         except (*PORT_ERRORS, ValueError) as exc:
             raise DeviceUnavailable(f"{self.cfg.model} on {self.cfg.port}: cannot open: {exc}") from exc
@@ -150,7 +156,9 @@ class LidarDriver(ABC):
         while len(out) < n:
             left = deadline - time.monotonic()
             if left <= 0:
-                raise DriverTimeout(f"{self.cfg.model}: expected {n} bytes, got {len(out)} in {timeout:.2f} s")
+                raise DriverTimeout(
+                    f"{self.cfg.model}: expected {n} bytes, got {len(out)} in {timeout:.2f} s"
+                )
             port.timeout = min(left, self.cfg.read_timeout)
             out += port.read(n - len(out))
         return bytes(out)

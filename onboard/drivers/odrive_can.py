@@ -1,6 +1,7 @@
 """Two ODrive axes (left and right wheel) over CANSimple through python-can.
 
-Safety rules: any fault (axis error, heartbeat loss, bus error, failed send, bus lost) latches, drops both axes
+Safety rules: any fault (axis error, heartbeat loss, bus error, failed send, bus lost) latches, drops both
+axes
 to IDLE and stops all velocity commands until `rearm()`. Only `set_velocity` sends Set_Input_Vel, the message
 that feeds the ODrive's watchdog: when the control loop stops calling it, the axes time out and idle by
 themselves; telemetry (`poll`, `request_estimates`) never feeds it.
@@ -44,6 +45,7 @@ class AxisStatus:
     heartbeats: int = 0
     estimates: int = 0
     last_heartbeat: float = -math.inf  # time.monotonic()
+    cleared: bool = True  # an error-free heartbeat arrived since the last rearm()
 
     def state_name(self) -> str:
         return op.AXIS_STATE.get(self.state, f"STATE_{self.state}")
@@ -66,21 +68,26 @@ class OdriveCanMotors:
         self._next_retry = 0.0
         self._last_stamp = 0.0
 
-    # -- bus --------------------------------------------------------------------------------------------------
+    # -- bus -----------------------------------------------------------------------------------------------
     def open(self) -> None:
         """Open the CAN channel. Raises DeviceUnavailable if python-can cannot."""
         kwargs = {}
         if self.cfg.interface == "slcan":
             kwargs["sleep_after_open"] = self.cfg.slcan_sleep_after_open
         try:
-            self.bus = can.Bus(interface=self.cfg.interface, channel=self.cfg.channel, bitrate=self.cfg.bitrate,
-                               **kwargs)
+            self.bus = can.Bus(
+                interface=self.cfg.interface, channel=self.cfg.channel, bitrate=self.cfg.bitrate, **kwargs
+            )
         except (can.CanError, OSError, ValueError, ImportError) as exc:
-            raise DeviceUnavailable(f"CAN {self.cfg.interface}:{self.cfg.channel}: cannot open: {exc}") from exc
+            raise DeviceUnavailable(
+                f"CAN {self.cfg.interface}:{self.cfg.channel}: cannot open: {exc}"
+            ) from exc
         self._opened_at = time.monotonic()
         for axis in (self.left, self.right):
             axis.last_heartbeat = -math.inf
-        log.info("can=%s channel=%s bitrate=%d event=open", self.cfg.interface, self.cfg.channel, self.cfg.bitrate)
+        log.info(
+            "can=%s channel=%s bitrate=%d event=open", self.cfg.interface, self.cfg.channel, self.cfg.bitrate
+        )
 
     def close(self) -> None:
         """Idle both axes and release the bus. Safe to call twice."""
@@ -142,6 +149,8 @@ class OdriveCanMotors:
     def rearm(self) -> None:
         """Clear latched faults and the axes' errors, select velocity control, enter closed loop."""
         self.faults = ()
+        for axis in (self.left, self.right):
+            axis.cleared = False
         input_mode = op.INPUT_VEL_RAMP if self.cfg.vel_ramp else op.INPUT_PASSTHROUGH
         for axis in (self.left, self.right):
             self._send(op.clear_errors(axis.node_id))
@@ -222,9 +231,13 @@ class OdriveCanMotors:
     def wheel_state(self) -> WheelState:
         """Both wheels in SI after the sign: rad, rad/s."""
         lp, rp = self.left, self.right
-        return WheelState(stamp=self._last_stamp, left_position=lp.sign * lp.position * TWO_PI,
-                          right_position=rp.sign * rp.position * TWO_PI, left_velocity=lp.sign * lp.velocity * TWO_PI,
-                          right_velocity=rp.sign * rp.velocity * TWO_PI)
+        return WheelState(
+            stamp=self._last_stamp,
+            left_position=lp.sign * lp.position * TWO_PI,
+            right_position=rp.sign * rp.position * TWO_PI,
+            left_velocity=lp.sign * lp.velocity * TWO_PI,
+            right_velocity=rp.sign * rp.velocity * TWO_PI,
+        )
 
     def _try_reopen(self, timeout: float) -> None:
         now = time.monotonic()
@@ -255,7 +268,12 @@ class OdriveCanMotors:
                 axis.state, axis.error = hb.axis_state, hb.axis_error
                 axis.heartbeats += 1
                 axis.last_heartbeat = time.monotonic()
-                if hb.axis_error:
+                if not hb.axis_error:
+                    axis.cleared = True
+                elif axis.cleared or time.monotonic() - self._armed_at > self.cfg.arm_timeout:
+                    # Right after rearm() a heartbeat sent before Clear_Errors took effect may still carry
+                    # the old error: only an error after a clean heartbeat, or one that outlives the arm
+                    # timeout, is a new fault.
                     names = "|".join(op.axis_error_names(hb.axis_error, self.cfg.firmware))
                     self._fault(f"{axis.name}: axis error {names}")
             elif cmd == op.GET_ENCODER_ESTIMATES:
@@ -274,6 +292,9 @@ class OdriveCanMotors:
             since = now - max(axis.last_heartbeat, self._opened_at)
             if since > self.cfg.heartbeat_timeout:
                 self._fault(f"{axis.name}: heartbeat lost")
-            if (self.armed and axis.state != op.STATE_CLOSED_LOOP
-                    and now - self._armed_at > self.cfg.arm_timeout):
+            if (
+                self.armed
+                and axis.state != op.STATE_CLOSED_LOOP
+                and now - self._armed_at > self.cfg.arm_timeout
+            ):
                 self._fault(f"{axis.name}: not in closed loop ({axis.state_name()})")

@@ -1,6 +1,7 @@
 """ODrive CANSimple (docs.odriverobotics.com "CAN Protocol"; firmware 0.5.x for ODrive v3, 0.6.x for Pro/S1).
 
-Frame id = node_id << 5 | cmd_id, 11-bit, little-endian payloads, positions in turns and velocities in turns/s.
+Frame id = node_id << 5 | cmd_id, 11-bit, little-endian payloads, positions in turns and velocities in
+turns/s.
 Pure: values in, can.Message out, and back.
 """
 
@@ -22,10 +23,21 @@ SET_CONTROLLER_MODE = 0x00B
 SET_INPUT_VEL = 0x00D
 CLEAR_ERRORS = 0x018
 
-AXIS_STATE = {0: "UNDEFINED", 1: "IDLE", 2: "STARTUP_SEQUENCE", 3: "FULL_CALIBRATION_SEQUENCE",
-              4: "MOTOR_CALIBRATION", 6: "ENCODER_INDEX_SEARCH", 7: "ENCODER_OFFSET_CALIBRATION",
-              8: "CLOSED_LOOP_CONTROL", 9: "LOCKIN_SPIN", 10: "ENCODER_DIR_FIND", 11: "HOMING",
-              12: "ENCODER_HALL_POLARITY_CALIBRATION", 13: "ENCODER_HALL_PHASE_CALIBRATION"}
+AXIS_STATE = {
+    0: "UNDEFINED",
+    1: "IDLE",
+    2: "STARTUP_SEQUENCE",
+    3: "FULL_CALIBRATION_SEQUENCE",
+    4: "MOTOR_CALIBRATION",
+    6: "ENCODER_INDEX_SEARCH",
+    7: "ENCODER_OFFSET_CALIBRATION",
+    8: "CLOSED_LOOP_CONTROL",
+    9: "LOCKIN_SPIN",
+    10: "ENCODER_DIR_FIND",
+    11: "HOMING",
+    12: "ENCODER_HALL_POLARITY_CALIBRATION",
+    13: "ENCODER_HALL_PHASE_CALIBRATION",
+}
 STATE_IDLE = 1
 STATE_CLOSED_LOOP = 8
 CONTROL_VELOCITY = 2
@@ -34,18 +46,44 @@ INPUT_VEL_RAMP = 2
 
 # Axis error bits. 0.5: AxisError (ODrive v3 enums); 0.6: ODriveError (Pro/S1 "active_errors").
 AXIS_ERRORS = {
-    "0.5": {0x1: "INVALID_STATE", 0x40: "MOTOR_FAILED", 0x80: "SENSORLESS_ESTIMATOR_FAILED",
-            0x100: "ENCODER_FAILED", 0x200: "CONTROLLER_FAILED", 0x800: "WATCHDOG_TIMER_EXPIRED",
-            0x1000: "MIN_ENDSTOP_PRESSED", 0x2000: "MAX_ENDSTOP_PRESSED", 0x4000: "ESTOP_REQUESTED",
-            0x20000: "HOMING_WITHOUT_ENDSTOP", 0x40000: "OVER_TEMP", 0x80000: "UNKNOWN_POSITION"},
-    "0.6": {0x1: "INITIALIZING", 0x2: "SYSTEM_LEVEL", 0x4: "TIMING_ERROR", 0x8: "MISSING_ESTIMATE",
-            0x10: "BAD_CONFIG", 0x20: "DRV_FAULT", 0x40: "MISSING_INPUT", 0x100: "DC_BUS_OVER_VOLTAGE",
-            0x200: "DC_BUS_UNDER_VOLTAGE", 0x400: "DC_BUS_OVER_CURRENT", 0x800: "DC_BUS_OVER_REGEN_CURRENT",
-            0x1000: "CURRENT_LIMIT_VIOLATION", 0x2000: "MOTOR_OVER_TEMP", 0x4000: "INVERTER_OVER_TEMP",
-            0x8000: "VELOCITY_LIMIT_VIOLATION", 0x10000: "POSITION_LIMIT_VIOLATION",
-            0x1000000: "WATCHDOG_TIMER_EXPIRED", 0x2000000: "ESTOP_REQUESTED", 0x4000000: "SPINOUT_DETECTED",
-            0x8000000: "BRAKE_RESISTOR_DISARMED", 0x10000000: "THERMISTOR_DISCONNECTED",
-            0x40000000: "CALIBRATION_ERROR"},
+    "0.5": {
+        0x1: "INVALID_STATE",
+        0x40: "MOTOR_FAILED",
+        0x80: "SENSORLESS_ESTIMATOR_FAILED",
+        0x100: "ENCODER_FAILED",
+        0x200: "CONTROLLER_FAILED",
+        0x800: "WATCHDOG_TIMER_EXPIRED",
+        0x1000: "MIN_ENDSTOP_PRESSED",
+        0x2000: "MAX_ENDSTOP_PRESSED",
+        0x4000: "ESTOP_REQUESTED",
+        0x20000: "HOMING_WITHOUT_ENDSTOP",
+        0x40000: "OVER_TEMP",
+        0x80000: "UNKNOWN_POSITION",
+    },
+    "0.6": {
+        0x1: "INITIALIZING",
+        0x2: "SYSTEM_LEVEL",
+        0x4: "TIMING_ERROR",
+        0x8: "MISSING_ESTIMATE",
+        0x10: "BAD_CONFIG",
+        0x20: "DRV_FAULT",
+        0x40: "MISSING_INPUT",
+        0x100: "DC_BUS_OVER_VOLTAGE",
+        0x200: "DC_BUS_UNDER_VOLTAGE",
+        0x400: "DC_BUS_OVER_CURRENT",
+        0x800: "DC_BUS_OVER_REGEN_CURRENT",
+        0x1000: "CURRENT_LIMIT_VIOLATION",
+        0x2000: "MOTOR_OVER_TEMP",
+        0x4000: "INVERTER_OVER_TEMP",
+        0x8000: "VELOCITY_LIMIT_VIOLATION",
+        0x10000: "POSITION_LIMIT_VIOLATION",
+        0x1000000: "WATCHDOG_TIMER_EXPIRED",
+        0x2000000: "ESTOP_REQUESTED",
+        0x4000000: "SPINOUT_DETECTED",
+        0x8000000: "BRAKE_RESISTOR_DISARMED",
+        0x10000000: "THERMISTOR_DISCONNECTED",
+        0x40000000: "CALIBRATION_ERROR",
+    },
 }
 
 
@@ -58,8 +96,13 @@ def split_id(arbitration_id: int) -> tuple[int, int]:
 
 
 def _msg(node_id: int, cmd: int, data: bytes = b"", rtr: bool = False) -> can.Message:
-    return can.Message(arbitration_id=frame_id(node_id, cmd), is_extended_id=False, data=data,
-                       is_remote_frame=rtr, dlc=8 if rtr else len(data))
+    return can.Message(
+        arbitration_id=frame_id(node_id, cmd),
+        is_extended_id=False,
+        data=data,
+        is_remote_frame=rtr,
+        dlc=8 if rtr else len(data),
+    )
 
 
 def set_axis_state(node_id: int, state: int) -> can.Message:

@@ -1,7 +1,9 @@
-"""Assemble lidar samples into one LaserScan per revolution on a fixed angle grid. Pure: the caller passes `now`.
+"""Assemble lidar samples into one LaserScan per revolution on a fixed angle grid. Pure: the caller passes
+`now`.
 
 Both supported lidar families turn clockwise seen from above and report angles in degrees clockwise from their
-zero mark (Slamtec protocol spec, LDROBOT LD06/LD19 manuals); the drivers convert to REP-103 (counter-clockwise
+zero mark (Slamtec protocol spec, LDROBOT LD06/LD19 manuals); the drivers convert to REP-103
+(counter-clockwise
 radians) before calling `push`.
 """
 
@@ -31,7 +33,8 @@ class RevolutionAssembler:
         self._count = 0
 
     def push(self, angle: float, distance: float, start: bool, now: float) -> LaserScan | None:
-        """Add one sample (angle CCW rad, distance m; inf/0 invalid). `start` marks a revolution's first sample.
+        """Add one sample (angle CCW rad, distance m; inf/0 invalid). `start` marks a revolution's first
+        sample.
 
         Returns the finished previous revolution when `start` closes it, else None. The first, partial
         revolution after (re)connecting is dropped: a scan is only ever a full turn.
@@ -42,10 +45,17 @@ class RevolutionAssembler:
                 scan_time = now - self._stamp
                 if 0.0 < scan_time < 1.0:
                     self._last_scan_time = scan_time
-                scan = LaserScan(stamp=self._stamp, angle_min=-math.pi, angle_increment=self.increment,
-                                 range_min=self.range_min, range_max=self.range_max, ranges=self._ranges,
-                                 time_increment=self._last_scan_time / self.beams,
-                                 scan_time=self._last_scan_time, frame_id=self.frame_id)
+                scan = LaserScan(
+                    stamp=self._stamp,
+                    angle_min=-math.pi,
+                    angle_increment=self.increment,
+                    range_min=self.range_min,
+                    range_max=self.range_max,
+                    ranges=self._ranges,
+                    time_increment=self._last_scan_time / self.beams,
+                    scan_time=self._last_scan_time,
+                    frame_id=self.frame_id,
+                )
             self._ranges = np.full(self.beams, np.inf, dtype=np.float32)
             self._stamp = now
             self._count = 0

@@ -45,7 +45,9 @@ class RplidarDriver(LidarDriver):
         port.write(rp.request(cmd))
         desc = rp.decode_descriptor(self._read_exact(port, rp.DESCRIPTOR_SIZE, self.cfg.request_timeout))
         if desc.data_type != data_type or desc.length != size:
-            raise ProtocolError(f"wrong descriptor for {cmd:#04x}: type {desc.data_type:#04x} length {desc.length}")
+            raise ProtocolError(
+                f"wrong descriptor for {cmd:#04x}: type {desc.data_type:#04x} length {desc.length}"
+            )
         return self._read_exact(port, size, self.cfg.request_timeout)
 
     def _port_or_open(self) -> serial.SerialBase:
@@ -93,11 +95,16 @@ class RplidarDriver(LidarDriver):
             try:
                 raw = self._read_exact(port, rp.DESCRIPTOR_SIZE, self.cfg.request_timeout)
                 desc = rp.decode_descriptor(raw)
-                if (desc.data_type, desc.length, desc.send_mode) != (rp.TYPE_MEASUREMENT, rp.NODE_SIZE,
-                                                                      rp.SEND_MULTIPLE):
+                if (desc.data_type, desc.length, desc.send_mode) != (
+                    rp.TYPE_MEASUREMENT,
+                    rp.NODE_SIZE,
+                    rp.SEND_MULTIPLE,
+                ):
                     raise ProtocolError(f"wrong SCAN descriptor {raw.hex()}")
             except ProtocolError as exc:
-                log.warning("lidar=%s event=wrong_descriptor attempt=%d detail=%r", self.cfg.model, attempt, str(exc))
+                log.warning(
+                    "lidar=%s event=wrong_descriptor attempt=%d detail=%r", self.cfg.model, attempt, str(exc)
+                )
                 last = exc
                 continue
             self._reset_parser()

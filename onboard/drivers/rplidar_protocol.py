@@ -82,7 +82,9 @@ def decode_info(data: bytes) -> DeviceInfo:
     if len(data) != INFO_SIZE:
         raise ProtocolError(f"rplidar info: expected {INFO_SIZE} bytes, got {len(data)}")
     model, minor, major, hardware = data[0], data[1], data[2], data[3]
-    return DeviceInfo(model=model, firmware=(major, minor), hardware=hardware, serial=data[4:20].hex().upper())
+    return DeviceInfo(
+        model=model, firmware=(major, minor), hardware=hardware, serial=data[4:20].hex().upper()
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -152,7 +154,7 @@ class NodeParser:
 
     def _try(self, offset: int) -> Node | None:
         try:
-            return decode_node(bytes(self._buf[offset:offset + NODE_SIZE]))
+            return decode_node(bytes(self._buf[offset : offset + NODE_SIZE]))
         except ProtocolError:
             return None
 
@@ -177,7 +179,8 @@ class NodeParser:
                 break
             nodes = [self._try(k * NODE_SIZE) for k in range(self.LOCK_NODES)]
             plausible = all(n is not None for n in nodes) and all(
-                _angle_step(a, b) < self.MAX_STEP_DEG for a, b in zip(nodes, nodes[1:], strict=False))
+                _angle_step(a, b) < self.MAX_STEP_DEG for a, b in zip(nodes, nodes[1:], strict=False)
+            )
             if plausible:
                 self._locked = True
                 out.extend(nodes)

@@ -2,7 +2,8 @@
 12 points per 47-byte packet, 10 Hz default rotation, 230400 baud). Written from the manuals, independently of
 onboard.drivers: its CRC is the bitwise form of polynomial 0x4D, the driver's is table-driven.
 
-`ranges_fn(angles, now) -> ranges` as for the RPLIDAR emulator: REP-103 angles (rad), metres, inf for no return;
+`ranges_fn(angles, now) -> ranges` as for the RPLIDAR emulator: REP-103 angles (rad), metres, inf for no
+return;
 called once per revolution.
 """
 
@@ -29,8 +30,13 @@ def crc8_bitwise(data: bytes) -> int:
     return crc
 
 
-def packet_bytes(speed_dps: int, angles_cw_deg: list[float], distances_mm: list[int], intensities: list[int],
-                 timestamp_ms: int) -> bytes:
+def packet_bytes(
+    speed_dps: int,
+    angles_cw_deg: list[float],
+    distances_mm: list[int],
+    intensities: list[int],
+    timestamp_ms: int,
+) -> bytes:
     body = struct.pack("<BBHH", 0x54, 0x2C, speed_dps, int(round(angles_cw_deg[0] * 100)) % 36000)
     for d, q in zip(distances_mm, intensities, strict=True):
         body += struct.pack("<HB", d, q)
@@ -39,8 +45,9 @@ def packet_bytes(speed_dps: int, angles_cw_deg: list[float], distances_mm: list[
 
 
 class Ld06Emulator(PtyDevice):
-    def __init__(self, ranges_fn: RangesFn, model: str = "ld06", rev_hz: float = 10.0, max_range: float = 12.0,
-                 **kw):
+    def __init__(
+        self, ranges_fn: RangesFn, model: str = "ld06", rev_hz: float = 10.0, max_range: float = 12.0, **kw
+    ):
         super().__init__(name=model, **kw)
         self.ranges_fn = ranges_fn
         self.rev_hz = rev_hz
@@ -78,8 +85,13 @@ class Ld06Emulator(PtyDevice):
                 a, r = self._range_of(k, now)
                 angles.append(a)
                 dists.append(int(round(r * 1000)) if math.isfinite(r) and 0 < r <= self.max_range else 0)
-            out += packet_bytes(int(round(360 * self.rev_hz)), angles, dists, [200 if d else 0 for d in dists],
-                                int(now * 1000))
+            out += packet_bytes(
+                int(round(360 * self.rev_hz)),
+                angles,
+                dists,
+                [200 if d else 0 for d in dists],
+                int(now * 1000),
+            )
             self._sample += POINTS
             self.packets += 1
         if out:

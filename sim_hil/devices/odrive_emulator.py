@@ -1,4 +1,5 @@
-"""An ODrive pair (two axes) speaking CANSimple, independent of onboard.drivers, plus an in-process runner on a
+"""An ODrive pair (two axes) speaking CANSimple, independent of onboard.drivers, plus an in-process runner
+on a
 python-can bus (e.g. `virtual`). The slcan-over-pty transport is in slcan_adapter.py.
 
 Each axis integrates its commanded velocity under an acceleration limit; the world reads the wheels through
@@ -41,8 +42,15 @@ class EmulatedAxis:
 class OdrivePair:
     """The two axes' behaviour: frames in, frames out, explicit `now`. No transport."""
 
-    def __init__(self, node_ids: tuple[int, int] = (0, 1), firmware: str = "0.5", accel_limit: float = 10.0,
-                 watchdog_timeout: float = 0.5, heartbeat_period: float = 0.1, encoder_period: float = 0.01):
+    def __init__(
+        self,
+        node_ids: tuple[int, int] = (0, 1),
+        firmware: str = "0.5",
+        accel_limit: float = 10.0,
+        watchdog_timeout: float = 0.5,
+        heartbeat_period: float = 0.1,
+        encoder_period: float = 0.01,
+    ):
         self.firmware = firmware
         self.accel_limit = accel_limit  # turns/s^2
         self.watchdog_timeout = watchdog_timeout  # 0 disables

@@ -1,7 +1,8 @@
 """A serial device on a pseudo-terminal, run by a thread: the emulators' shared plumbing.
 
 The device is reachable at `path`, a symlink to the current pty slave (as udev's /dev/serial/by-id links are):
-`unplug()` closes the pty (a driver's next read fails with EIO, as for a pulled USB cable) and removes the link;
+`unplug()` closes the pty (a driver's next read fails with EIO, as for a pulled USB cable) and removes the
+link;
 `replug()` makes a fresh pty behind the same path. These emulators never import the drivers.
 """
 
@@ -98,7 +99,7 @@ class PtyDevice:
         """Write `data` into the stream right now, between whatever the device was sending."""
         self._write(data, force=True)
 
-    # -- for subclasses ---------------------------------------------------------------------------------------
+    # -- for subclasses ------------------------------------------------------------------------------------
     def on_plug(self) -> None:
         """Called on power-up (start and replug)."""
 

@@ -18,7 +18,11 @@ from sim_hil.devices.pty_device import PtyDevice
 RangesFn = Callable[[np.ndarray, float], np.ndarray]
 
 # (model id byte, nodes per second in standard SCAN, max range m). A1 and A2M8 sample 2 kHz in standard mode.
-MODELS = {"rplidar_a1": (0x18, 2000, 12.0), "rplidar_a2": (0x28, 2000, 12.0), "rplidar_a3": (0x31, 4000, 25.0)}
+MODELS = {
+    "rplidar_a1": (0x18, 2000, 12.0),
+    "rplidar_a2": (0x28, 2000, 12.0),
+    "rplidar_a3": (0x31, 4000, 25.0),
+}
 
 BOOT_BANNER = b"RP LIDAR System.\r\nFirmware Ver 1.29 - rc9, HW Ver 7\r\nModel: 18\r\n"
 
@@ -31,8 +35,14 @@ def _node_bytes(start: bool, quality: int, angle_deg: float, distance_mm: float)
 
 
 class RplidarEmulator(PtyDevice):
-    def __init__(self, ranges_fn: RangesFn, model: str = "rplidar_a1", rev_hz: float = 10.0,
-                 streaming_at_start: bool = False, **kw):
+    def __init__(
+        self,
+        ranges_fn: RangesFn,
+        model: str = "rplidar_a1",
+        rev_hz: float = 10.0,
+        streaming_at_start: bool = False,
+        **kw,
+    ):
         super().__init__(name=model, **kw)
         self.ranges_fn = ranges_fn
         self.model = model
@@ -61,9 +71,10 @@ class RplidarEmulator(PtyDevice):
     def set_health(self, status: int, error_code: int = 0) -> None:
         self.health = (status, error_code)
 
-    # -- protocol ----------------------------------------------------------------------------------------------
+    # -- protocol ------------------------------------------------------------------------------------------
     def on_plug(self) -> None:
-        # Power-up. `streaming_at_start` models a host that died without STOP: the first plug finds it streaming.
+        # Power-up. `streaming_at_start` models a host that died without STOP: the first plug finds it
+        # streaming.
         self._rx.clear()
         self._scanning, self._streaming_at_start = self._streaming_at_start, False
         self._t0 = None
@@ -86,8 +97,8 @@ class RplidarEmulator(PtyDevice):
                 if len(self._rx) < 3 or len(self._rx) < 4 + self._rx[2]:
                     return
                 size = self._rx[2]
-                frame = bytes(self._rx[:4 + size])
-                del self._rx[:4 + size]
+                frame = bytes(self._rx[: 4 + size])
+                del self._rx[: 4 + size]
                 check = 0
                 for b in frame[:-1]:
                     check ^= b
@@ -155,4 +166,6 @@ class RplidarEmulator(PtyDevice):
             self._rev_ranges = np.asarray(self.ranges_fn(ccw, now), dtype=np.float64)
         r = float(self._rev_ranges[i])
         valid = math.isfinite(r) and 0.0 < r <= self.max_range
-        return _node_bytes(i == 0, 15 if valid else 0, i * 360.0 / self.nodes_per_rev, r * 1000.0 if valid else 0.0)
+        return _node_bytes(
+            i == 0, 15 if valid else 0, i * 360.0 / self.nodes_per_rev, r * 1000.0 if valid else 0.0
+        )

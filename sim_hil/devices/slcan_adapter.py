@@ -56,7 +56,7 @@ class SlcanOdrive(PtyDevice):
             try:
                 can_id = int(line[1:4], 16)
                 dlc = int(line[4])
-                data = bytes.fromhex(line[5:5 + 2 * dlc]) if head == "t" else b""
+                data = bytes.fromhex(line[5 : 5 + 2 * dlc]) if head == "t" else b""
             except (ValueError, IndexError):
                 return ERROR
             if dlc > 8 or (head == "t" and len(data) != dlc):

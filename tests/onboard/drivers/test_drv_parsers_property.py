@@ -37,7 +37,10 @@ def rp_nodes(revolutions: int, per_rev: int = 50) -> tuple[bytes, list[rp.Node]]
 @settings(max_examples=150, deadline=None)
 @given(st.lists(st.binary(max_size=300), max_size=6))
 def test_arbitrary_bytes_raise_nothing_but_driver_errors(chunks):
-    for driver in (RplidarDriver(LidarDriverConfig(model="rplidar_a1")), LdLidarDriver(LidarDriverConfig(model="ld06"))):
+    for driver in (
+        RplidarDriver(LidarDriverConfig(model="rplidar_a1")),
+        LdLidarDriver(LidarDriverConfig(model="ld06")),
+    ):
         for t, chunk in enumerate(chunks):
             try:
                 scans = driver._handle(chunk, float(t))

@@ -13,7 +13,8 @@ from onboard.drivers.ldlidar_protocol import LdPacketParser, crc8, decode_packet
 # The example packet of the LD19 development manual (section "communication protocol"), CRC 0x50.
 LD19_EXAMPLE = bytes.fromhex(
     "54 2C 68 08 AB 7E E0 00 E4 DC 00 E2 D9 00 E5 D5 00 E3 D3 00 E4 D0 00 E9 CD 00 E4 CA 00 E2 C7 00 E9"
-    " C5 00 E5 C2 00 E5 C0 00 E5 BE 82 3A 1A 50")
+    " C5 00 E5 C2 00 E5 C0 00 E5 BE 82 3A 1A 50"
+)
 
 
 def test_ld19_manual_example_packet_decodes_exactly():
@@ -52,7 +53,8 @@ def test_ld_angles_interpolate_across_the_360_wrap():
 
 
 def test_rplidar_node_from_the_protocol_table():
-    # sync_quality = 15<<2 | !S<<1 | S with S=1; angle_q6 = 90*64 = 5760 with check bit; distance_q2 = 1000 mm * 4.
+    # sync_quality = 15<<2 | !S<<1 | S with S=1; angle_q6 = 90*64 = 5760 with check bit; distance_q2 = 1000
+    # mm * 4.
     node = rp.decode_node(bytes((0x3D, 0x01, 0x2D, 0xA0, 0x0F)))
     assert node == rp.Node(start=True, quality=15, angle_deg=90.0, distance_mm=1000.0)
     with pytest.raises(ProtocolError):
@@ -65,14 +67,17 @@ def test_rplidar_requests_and_descriptors():
     assert rp.request(rp.CMD_SCAN) == b"\xa5\x20"
     assert rp.request(rp.CMD_STOP) == b"\xa5\x25"
     # SET_MOTOR_PWM 660: A5 F0 02 94 02 checksum = A5^F0^02^94^02
-    assert rp.motor_pwm_request(660) == bytes((0xA5, 0xF0, 0x02, 0x94, 0x02, 0xA5 ^ 0xF0 ^ 0x02 ^ 0x94 ^ 0x02))
+    assert rp.motor_pwm_request(660) == bytes(
+        (0xA5, 0xF0, 0x02, 0x94, 0x02, 0xA5 ^ 0xF0 ^ 0x02 ^ 0x94 ^ 0x02)
+    )
     desc = rp.decode_descriptor(bytes.fromhex("a55a0500004081"))
     assert desc == rp.Descriptor(length=5, send_mode=rp.SEND_MULTIPLE, data_type=rp.TYPE_MEASUREMENT)
     assert rp.decode_health(bytes((2, 0x34, 0x12))) == rp.Health("ERROR", 0x1234)
 
 
 def test_odrive_set_input_vel_frame():
-    # Published vector (odrive-can-protocol crate example, fw 0.5.1): node 1, -2.5 turns/s, 0.25 Nm feed-forward.
+    # Published vector (odrive-can-protocol crate example, fw 0.5.1): node 1, -2.5 turns/s, 0.25 Nm
+    # feed-forward.
     msg = op.set_input_vel(1, -2.5, 0.25)
     assert msg.arbitration_id == 0x02D and not msg.is_extended_id
     assert bytes(msg.data) == bytes((0x00, 0x00, 0x20, 0xC0, 0x00, 0x00, 0x80, 0x3E))

@@ -14,7 +14,8 @@ from sim_hil.devices.rplidar_emulator import RplidarEmulator
 
 
 class World:
-    """A room whose shape changes every revolution, so each scan can be matched to the revolution it came from."""
+    """A room whose shape changes every revolution, so each scan can be matched to the revolution it came
+    from."""
 
     def __init__(self):
         self.revolutions: list[tuple[np.ndarray, np.ndarray]] = []
@@ -22,13 +23,16 @@ class World:
     def __call__(self, angles, now):
         c = len(self.revolutions)
         ranges = 1.0 + 0.5 * np.sin(3 * angles + 0.7 * c) + 0.2 * np.cos(angles)
-        ranges[(np.degrees(angles) % 360 > 100) & (np.degrees(angles) % 360 < 110)] = np.inf  # an open doorway
+        ranges[(np.degrees(angles) % 360 > 100) & (np.degrees(angles) % 360 < 110)] = (
+            np.inf
+        )  # an open doorway
         self.revolutions.append((angles.copy(), ranges))
         return ranges
 
 
 def expected_scan(angles, ranges, beams, angle_q, range_q, lo, hi):
-    """The scan a perfect driver builds from one revolution: device angles and ranges quantised, then binned."""
+    """The scan a perfect driver builds from one revolution: device angles and ranges quantised, then
+    binned."""
     cw = np.round((np.degrees(-angles) % 360.0) / angle_q) * angle_q
     ccw = -np.radians(cw)
     r = np.where(np.isfinite(ranges), np.round(ranges / range_q) * range_q, np.inf)
@@ -44,7 +48,8 @@ def match(scan, world, **q):
     for k, (a, r) in enumerate(world.revolutions):
         exp = expected_scan(a, r, len(scan.ranges), **q)
         if np.array_equal(np.isfinite(exp), np.isfinite(scan.ranges)) and np.allclose(
-                scan.ranges[np.isfinite(exp)], exp[np.isfinite(exp)], atol=1e-6, rtol=0):
+            scan.ranges[np.isfinite(exp)], exp[np.isfinite(exp)], atol=1e-6, rtol=0
+        ):
             return k
     return None
 
@@ -66,7 +71,10 @@ LD_Q = dict(angle_q=0.8, range_q=0.001, lo=0.02, hi=12.0)
 @pytest.mark.parametrize("model", ["rplidar_a1", "rplidar_a3"])
 def test_rplidar_full_scans_at_10hz_match_the_world_to_protocol_resolution(model):
     world = World()
-    with RplidarEmulator(world, model=model) as emu, RplidarDriver(LidarDriverConfig(model=model, port=emu.path)) as d:
+    with (
+        RplidarEmulator(world, model=model) as emu,
+        RplidarDriver(LidarDriverConfig(model=model, port=emu.path)) as d,
+    ):
         info = d.info()
         assert info.model == emu.model_id and d.health().status == "GOOD"
         scans = read_scans(d, 6)
@@ -83,7 +91,10 @@ def test_rplidar_full_scans_at_10hz_match_the_world_to_protocol_resolution(model
 
 def test_ld06_full_scans_match_the_world_to_protocol_resolution():
     world = World()
-    with Ld06Emulator(world) as emu, LdLidarDriver(LidarDriverConfig(model="ld06", port=emu.path, beams=450)) as d:
+    with (
+        Ld06Emulator(world) as emu,
+        LdLidarDriver(LidarDriverConfig(model="ld06", port=emu.path, beams=450)) as d,
+    ):
         scans = read_scans(d, 5)
     assert len(scans) == 5
     ks = [match(s, world, **LD_Q) for s in scans]
@@ -97,7 +108,10 @@ def test_garbage_costs_at_most_one_revolution(kind):
     emu = RplidarEmulator(world) if kind != "ld06" else Ld06Emulator(world)
     q = RP_Q if kind != "ld06" else LD_Q
     drv_cls = RplidarDriver if kind != "ld06" else LdLidarDriver
-    with emu, drv_cls(LidarDriverConfig(model=kind, port=emu.path, beams=360 if kind != "ld06" else 450)) as d:
+    with (
+        emu,
+        drv_cls(LidarDriverConfig(model=kind, port=emu.path, beams=360 if kind != "ld06" else 450)) as d,
+    ):
         read_scans(d, 1)
         rng = np.random.default_rng(7)
         emu.inject_garbage(rng.integers(0, 256, 333, dtype=np.uint8).tobytes())
@@ -142,7 +156,10 @@ def test_unplugged_device_is_reported_fast_and_picked_up_again(kind):
 
 def test_a_stalled_lidar_is_reported_and_picked_up_after_it_recovers():
     world = World()
-    with RplidarEmulator(world) as emu, RplidarDriver(LidarDriverConfig(model="rplidar_a1", port=emu.path)) as d:
+    with (
+        RplidarEmulator(world) as emu,
+        RplidarDriver(LidarDriverConfig(model="rplidar_a1", port=emu.path)) as d,
+    ):
         assert read_scans(d, 1)
         emu.stall(1.0)
         t0 = time.monotonic()

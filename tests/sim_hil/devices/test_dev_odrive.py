@@ -1,4 +1,5 @@
-"""The ODrive driver against the emulated pair: over an slcan adapter on a pty and on python-can's virtual bus."""
+"""The ODrive driver against the emulated pair: over an slcan adapter on a pty and on python-can's virtual
+bus."""
 
 import errno
 import math
@@ -130,7 +131,9 @@ def test_send_failures_and_bus_off_are_faults_not_crashes():
         r.motors.rearm()
 
         def enobufs(msg, timeout=None):
-            raise can.CanOperationError("Failed to transmit: No buffer space available", error_code=errno.ENOBUFS)
+            raise can.CanOperationError(
+                "Failed to transmit: No buffer space available", error_code=errno.ENOBUFS
+            )
 
         real_send = r.motors.bus.send
         r.motors.bus.send = enobufs
