@@ -27,9 +27,9 @@ from onboard.clusters import Cluster
 class TrackerConfig:
     target_radius: float = param(0.25, "radius of the target's lidar cross-section (circle model)", "m",
                                  lo=0.02, hi=2.0)
-    min_width: float = param(0.08, "narrowest cluster (chord) that can be the target", "m", lo=0.0, hi=5.0)
+    min_width: float = param(0.15, "narrowest cluster (chord) that can be the target", "m", lo=0.0, hi=5.0)
     max_width: float = param(0.8, "widest cluster (chord) that can be the target", "m", lo=0.01, hi=10.0)
-    min_points: int = param(2, "fewest returns in a target cluster", lo=1, hi=1000)
+    min_points: int = param(4, "fewest returns in a target cluster", lo=1, hi=1000)
     measurement_std: float = param(0.03, "std of one lidar centre measurement", "m", lo=0.001, hi=2.0)
     accel_std: float = param(1.0, "std of the target's acceleration (process noise)", "m/s^2", lo=0.01,
                              hi=20.0)
@@ -191,6 +191,20 @@ class TargetTracker:
                 out.append(centre)
         return np.array(out).reshape(-1, 2)
 
+    def _occluders(self, cands: np.ndarray, sensor: np.ndarray) -> np.ndarray:
+        """(M,) True for candidates standing between the sensor and the predicted target, covering it: the thing
+        that hides the target is not the target (a pedestrian crossing the line of sight)."""
+        pred = self.kf.x[:2]
+        ray = pred - sensor
+        dist = float(np.hypot(*ray))
+        if dist < 1e-6:
+            return np.zeros(len(cands), dtype=bool)
+        u = ray / dist
+        rel = cands - sensor
+        along = rel @ u
+        across = np.abs(rel @ np.array([-u[1], u[0]]))
+        return (along < dist - 2.0 * self.cfg.target_radius) & (across < 2.0 * self.cfg.target_radius)
+
     def step(self, clusters: list[Cluster], sensor: np.ndarray, stamp: float) -> TargetEstimate | None:
         """One scan: clusters and the lidar position, both in the odom frame, at the scan's stamp."""
         cands = self.candidates(clusters, np.asarray(sensor, dtype=np.float64))
@@ -203,6 +217,7 @@ class TargetTracker:
                     self._start(cands[k], stamp)
             return self.estimate(stamp)
         self.predict(stamp)
+        cands = cands[~self._occluders(cands, np.asarray(sensor, dtype=np.float64))]
         if len(cands):
             r = self.kf.R
             d2 = np.array([self.mahalanobis2(z, r) for z in cands])
