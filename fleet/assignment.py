@@ -1,11 +1,10 @@
-"""Formation points to robots: minimum total distance (scipy.optimize.linear_sum_assignment), a hysteresis bonus
-for keeping last plan's slot, then local swaps that remove crossing paths (paper: "partial adjustment can be done
-locally to avoid path crossings").
+"""Formation points to robots: minimum total distance (scipy.optimize.linear_sum_assignment), a hysteresis
+bonus for keeping last plan's slot, then local swaps that remove crossing paths (paper: "partial adjustment
+can be done locally to avoid path crossings").
 
-Without the bonus the minimum-distance assignment never crosses (swapping two crossing paths shortens their sum
-by the triangle inequality); the bonus can trade a little distance for stability, and the swaps take back any
-crossing that trade made.
-"""
+Without the bonus the minimum-distance assignment never crosses (swapping two crossing paths shortens their
+sum by the triangle inequality); the bonus can trade a little distance for stability, and the swaps take
+back any crossing that trade made."""
 
 from __future__ import annotations
 
@@ -38,7 +37,7 @@ def keep_bonus(previous: list[np.ndarray | None], points: np.ndarray, cfg: Assig
 
 
 def assign(robots: np.ndarray, points: np.ndarray, bonus: np.ndarray | None = None) -> np.ndarray:
-    """(N,) index into `points` for each of the (N, 2) `robots`, -1 for a robot left without a point (M < N)."""
+    """(N,) index into `points` for each of the (N, 2) `robots`; -1: left without a point (M < N)."""
     robots = np.asarray(robots, dtype=np.float64).reshape(-1, 2)
     points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     out = np.full(len(robots), -1, dtype=np.int64)
@@ -78,7 +77,8 @@ def segments_cross(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarra
     """Whether segments a0-a1 and b0-b1 (each (K, 2)) cross properly: at one point inside both."""
 
     def orient(p, q, r):
-        return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0])
+        u, v = q - p, r - p
+        return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
 
     return ((orient(a0, a1, b0) * orient(a0, a1, b1) < 0.0)
             & (orient(b0, b1, a0) * orient(b0, b1, a1) < 0.0))

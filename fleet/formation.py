@@ -31,37 +31,57 @@ def choose_points(field: PotentialField, state: FieldState, n: int, cfg: Formati
                   previous: np.ndarray | None = None) -> np.ndarray:
     """Up to `n` formation points (m, 2), target frame, in the order chosen. `previous`: (P, 2) last plan's
     points in the target frame, for hysteresis."""
-    previous = np.zeros((0, 2)) if previous is None else np.asarray(previous, dtype=np.float64).reshape(-1, 2)
-    chosen: list[np.ndarray] = []
-    passes = [(state.band_idx, state.band_cost, state.band_admissible), None]
-    for candidates in passes:
+    grid = field.grid
+    shape = (grid.cells, grid.cells)
+    # Each point's F_ra and keep-apart disc are added as small precomputed stamps on full-grid arrays, so a
+    # point costs a window of the grid, not a pass over it.
+    res = grid.resolution
+    ally_stamp = _stamp(field.cfg.ally_radius, res, field.ally_cost)
+    apart_stamp = _stamp(field.cfg.separation, res, lambda d: np.where(d < field.cfg.separation, np.inf, 0.0))
+    hold_stamp = _stamp(cfg.hold_radius, res,
+                        lambda d: cfg.hold_weight * np.clip(1.0 - d / cfg.hold_radius, 0.0, None))
+    bonus = np.zeros(shape)
+    for p in () if previous is None else np.asarray(previous, dtype=np.float64).reshape(-1, 2):
+        _apply(bonus, hold_stamp, _cell(grid, p), np.maximum)
+    penalty = np.zeros(shape)  # F_ra of the points chosen so far, inf within `separation` of them
+    chosen: list[int] = []
+    for candidates in ((state.band_idx, state.band_cost, state.band_admissible), None):
         if len(chosen) >= n:
             break
         idx, cost, admissible = candidates if candidates is not None else field.fallback(state)
-        xy = field.grid.flat_to_xy(idx)
-        cost = cost - _hold_bonus(xy, previous, cfg)
-        admissible = admissible.copy()
-        for p in chosen:
-            _add_ally(field, xy, cost, admissible, p)
-        while len(chosen) < n and admissible.any():
-            k = int(np.argmin(np.where(admissible, cost, np.inf)))
-            chosen.append(xy[k])
-            _add_ally(field, xy, cost, admissible, xy[k])
-    return np.array(chosen, dtype=np.float64).reshape(-1, 2)
+        score = np.full(shape, np.inf)
+        score.flat[idx[admissible]] = cost[admissible] - bonus.flat[idx[admissible]]
+        score += penalty
+        while len(chosen) < n:
+            k = int(np.argmin(score))
+            if not np.isfinite(score.flat[k]):
+                break
+            chosen.append(k)
+            ij = divmod(k, grid.cells)
+            for target in (score, penalty):
+                _apply(target, ally_stamp, ij, np.add)
+                _apply(target, apart_stamp, ij, np.add)
+    return grid.flat_to_xy(np.array(chosen, dtype=np.int64)).reshape(-1, 2)
 
 
-def _add_ally(field: PotentialField, xy: np.ndarray, cost: np.ndarray, admissible: np.ndarray,
-              p: np.ndarray) -> None:
-    """In place: add point p's F_ra to `cost` and rule out the cells within `separation` of it."""
-    d = np.hypot(xy[:, 0] - p[0], xy[:, 1] - p[1])
-    near = d < field.cfg.ally_radius
-    cost[near] += field.ally_cost(d[near])
-    admissible &= d >= field.cfg.separation
+def _stamp(radius: float, res: float, fn) -> np.ndarray:
+    """(2h+1, 2h+1) values of fn(distance from the centre cell) over the cells within `radius`."""
+    h = int(np.ceil(radius / res))
+    o = np.arange(-h, h + 1) * res
+    return fn(np.hypot(*np.meshgrid(o, o, indexing="ij")))
 
 
-def _hold_bonus(xy: np.ndarray, previous: np.ndarray, cfg: FormationConfig) -> np.ndarray:
-    bonus = np.zeros(len(xy))
-    for p in previous:
-        d = np.hypot(xy[:, 0] - p[0], xy[:, 1] - p[1])
-        bonus = np.maximum(bonus, cfg.hold_weight * np.clip(1.0 - d / cfg.hold_radius, 0.0, None))
-    return bonus
+def _cell(grid, p: np.ndarray) -> tuple[int, int]:
+    return tuple(np.floor((np.asarray(p) + grid.half) / grid.resolution).astype(int))
+
+
+def _apply(target: np.ndarray, stamp: np.ndarray, ij: tuple[int, int], op) -> None:
+    """In place: target[window around ij] = op(target[window], stamp[matching part]), clipped to the grid."""
+    h = stamp.shape[0] // 2
+    i, j = ij
+    n0, n1 = target.shape
+    i0, i1, j0, j1 = max(i - h, 0), min(i + h + 1, n0), max(j - h, 0), min(j + h + 1, n1)
+    if i0 >= i1 or j0 >= j1:
+        return
+    window = target[i0:i1, j0:j1]
+    window[...] = op(window, stamp[i0 - i + h:i1 - i + h, j0 - j + h:j1 - j + h])

@@ -1,23 +1,25 @@
-"""Fuse the robots' target estimates (fleet frame) into one constant-velocity track with filterpy's KalmanFilter.
+"""Fuse the robots' target estimates (fleet frame) into one constant-velocity track with filterpy's
+KalmanFilter.
 
 Each robot that measured the target this cycle (status TRACKING) contributes its state [x, y, vx, vy] as a
 measurement with its own covariance as R, first carried forward from its stamp to `now` with the same motion
 model. Independent measurements of one state combine in information form,
     R_c = (sum_i R_i^-1)^-1,  z_c = R_c sum_i R_i^-1 z_i,
-which is exactly the sequence of their single updates, done as one filterpy update. A robot's OCCLUDED or LOST
-estimate is only its own prediction and is not fused. Measurements whose Mahalanobis distance to the prediction
+which is exactly the sequence of their single updates, done as one filterpy update. A robot's OCCLUDED or
+LOST
+estimate is only its own prediction and is not fused. Measurements whose Mahalanobis distance to the
+prediction
 exceeds the gate are rejected (a robot that locked onto the wrong person); after `lost_timeout` without an
 accepted measurement the track is LOST and the next measurements start it afresh.
 
 The heading of the target frame follows the fused velocity while the target walks (and the velocity is known
-well enough to give one) and keeps its last value while it stands still.
-"""
+well enough to give one) and keeps its last value while it stands still."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
@@ -29,8 +31,8 @@ from msgs.messages import TargetEstimate, TargetStatus
 
 @dataclass(frozen=True, slots=True)
 class FusionConfig:
-    accel_std: float = param(0.5, "white-acceleration noise of the constant-velocity model (a walking person)", "m/s^2",
-                             lo=1e-3, hi=20.0)
+    accel_std: float = param(0.5, "white-acceleration noise of the constant-velocity model (a walking "
+                                  "person)", "m/s^2", lo=1e-3, hi=20.0)
     gate_chi2: float = param(18.47, "Mahalanobis gate on a measurement (chi-square, 4 dof; 18.47 = 99.9%)",
                              lo=1.0)
     lost_timeout: float = param(2.0, "time without an accepted measurement before the track is LOST", "s",

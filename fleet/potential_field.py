@@ -1,7 +1,8 @@
-"""The target-centred potential field F = F_ro + F_ra + F_a (paper eq. 7) and where a robot may stand.
+"""The target-centred potential field F = F_ro + F_ra + F_a (the paper's formation field) and where a robot may stand.
 
 - F_ro, obstacle repulsion: inversely proportional to the distance to the closest obstacle, from a Euclidean
-  distance transform of the target-centred map (scipy.ndimage.distance_transform_edt), computed once per plan.
+  distance transform of the target-centred map (scipy.ndimage.distance_transform_edt), computed once per
+  plan.
 - F_a, target attraction: proportional to the squared difference between the distance to the target and the
   comfortable following distance (the paper's "second order of the distance", centred on where a follower
   should be rather than on the target itself, which is kept out).
@@ -10,9 +11,9 @@
 
 Admissible cells are free (at least robot radius + margin from every obstacle), inside the comfortable band,
 out of the keep-out disc around the target and out of the cone ahead of its motion, connected to the target
-through free space (scipy.ndimage.label), and, when the caller says how (`seen`), seen free by some lidar. Costs are evaluated only over the comfort annulus, the only place a
-goal is normally chosen; the whole grid is evaluated on demand (fallback, plots).
-"""
+through free space (scipy.ndimage.label), and, when the caller says how (`seen`), seen free by some lidar.
+Costs are evaluated only over the comfort annulus, the only place a goal is normally chosen; the whole grid
+is evaluated on demand (fallback, plots)."""
 
 from __future__ import annotations
 
@@ -56,7 +57,7 @@ class FieldConfig:
 
     @property
     def inner_radius(self) -> float:
-        """Keep-out around the target: the band's inner edge, and never closer than the two bodies + margin."""
+        """Keep-out around the target: the band's inner edge, never closer than the two bodies + margin."""
         return max(self.comfort_min, self.target_radius + self.clearance)
 
 
@@ -122,10 +123,11 @@ class PotentialField:
     def ally_cost(self, distance: np.ndarray) -> np.ndarray:
         """F_ra at the given distances (m) from a chosen point: F_ro's shape, zero from `ally_radius` on."""
         d = np.maximum(distance, 0.5 * self.grid.resolution)
-        return np.where(d < self.cfg.ally_radius, self.cfg.w_ally * (1.0 / d - 1.0 / self.cfg.ally_radius), 0.0)
+        reach = self.cfg.ally_radius
+        return np.where(d < reach, self.cfg.w_ally * (1.0 / d - 1.0 / reach), 0.0)
 
     def fallback(self, state: FieldState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(idx, cost, admissible) over every cell outside the keep-out: where to look when the band is full."""
+        """(idx, cost, admissible) over every cell outside the keep-out: where to look if the band is full."""
         idx = np.flatnonzero(self._outside_keepout)
         admissible = state.reachable.ravel()[idx] & ~(state.moving & self._in_cone[idx])
         if state.seen is not None:
@@ -142,4 +144,6 @@ class PotentialField:
             for p in np.asarray(points).reshape(-1, 2):
                 cost = cost + self.ally_cost(np.hypot(xy[:, 0] - p[0], xy[:, 1] - p[1]))
         allowed = state.reachable.ravel() & self._outside_keepout & ~(state.moving & self._in_cone)
+        if state.seen is not None:
+            allowed[allowed] = state.seen(self.grid.flat_to_xy(np.flatnonzero(allowed)))
         return np.where(allowed, cost, np.nan).reshape(state.distance.shape)

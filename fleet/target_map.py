@@ -1,14 +1,13 @@
 """Target-centred obstacle map: every robot's scan points, in the target's frame, with decaying trails.
 
-The paper (section "Potential Field based Formation Control") aggregates all robots' laser readings, transforms
-them into the target's coordinate system and marks "both obstacles at the current time and historical obstacle
-trajectories". Frames of points are kept in the fleet frame, where static geometry stands still, and are
-re-projected into the current target frame at every plan: a static wall stays one wall while the target walks,
-and a pedestrian leaves a trail behind it that fades over `trail_time`.
+The paper (section "Potential Field based Formation Control") aggregates all robots' laser readings,
+transforms them into the target's coordinate system and marks "both obstacles at the current time and
+historical obstacle trajectories". Frames of points are kept in the fleet frame, where static geometry
+stands still, and are re-projected into the current target frame at every plan: a static wall stays one wall
+while the target walks, and a pedestrian leaves a trail behind it that fades over `trail_time`.
 
 The bodies of the robots in the formation and of the target are cleared from every frame as it is stored:
-otherwise each robot would repel its own goal and the target would fill its own keep-out.
-"""
+otherwise each robot would repel its own goal and the target would fill its own keep-out."""
 
 from __future__ import annotations
 
@@ -105,7 +104,7 @@ class TargetMap:
         self._frames = [f for f in self._frames if now - f.stamp <= horizon]
         occ = np.zeros(self.grid.cells * self.grid.cells, dtype=np.float32)
         to_target = target_pose.inverse()
-        # Oldest first, so that a newer (heavier) mark overwrites an older one in the same cell: a per-cell max.
+        # Oldest first, so that a newer (heavier) mark overwrites an older one in its cell: a per-cell max.
         for frame in sorted(self._frames, key=lambda f: f.stamp):
             if not len(frame.points):
                 continue

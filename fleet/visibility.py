@@ -1,11 +1,11 @@
 """Which places some robot's lidar has actually seen to be free.
 
-A scan's points mark obstacle surfaces only; space behind a wall looks as empty as the corridor in front of it,
-and at grazing incidence the hits along a wall are so sparse that a distance transform leaks through the gaps.
-A goal must therefore lie where a ray went past it: closer to some robot than that robot's scan reaches in the
-goal's direction. Each robot's scan is reduced to a range profile over angular bins; a bin's reach is the
-shortest range among itself and its neighbours, so a single dropped beam does not open a window through a wall.
-"""
+A scan's points mark obstacle surfaces only; space behind a wall looks as empty as the corridor in front of
+it, and at grazing incidence the hits along a wall are so sparse that a distance transform leaks through the
+gaps. A goal must therefore lie where a ray went past it: closer to some robot than that robot's scan
+reaches in the goal's direction. Each robot's scan is reduced to a range profile over angular bins; a bin's
+reach is the shortest range among itself and its neighbours, so a single dropped beam does not open a window
+through a wall."""
 
 from __future__ import annotations
 
@@ -39,10 +39,20 @@ class ScanProfiles:
         """(K,) whether each (K, 2) point is nearer some robot than its scan reaches in that direction."""
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         seen = np.zeros(len(xy), dtype=bool)
+        if not len(xy):
+            return seen
         bins = self.reach.shape[1]
-        for origin, reach in zip(self.origins, self.reach, strict=True):
-            d = xy - origin
-            seen |= np.hypot(d[:, 0], d[:, 1]) < reach[_bin(np.arctan2(d[:, 1], d[:, 0]), bins)]
+        # Nearest robots first: they see most of the points, and each later robot checks only the rest.
+        centre = xy.mean(axis=0)
+        order = np.argsort(np.hypot(*(self.origins - centre).T))
+        todo = np.arange(len(xy))
+        for i in order:
+            d = xy[todo] - self.origins[i]
+            hit = np.hypot(d[:, 0], d[:, 1]) < self.reach[i][_bin(np.arctan2(d[:, 1], d[:, 0]), bins)]
+            seen[todo[hit]] = True
+            todo = todo[~hit]
+            if not len(todo):
+                break
         return seen
 
 

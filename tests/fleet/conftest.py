@@ -24,7 +24,8 @@ def corridor(width: float, x0: float = -10.0, x1: float = 10.0) -> np.ndarray:
 
 
 def estimate(stamp, x, y, vx, vy, std=0.1, status=TargetStatus.TRACKING) -> TargetEstimate:
-    return TargetEstimate(stamp, x, y, vx, vy, np.diag([std**2, std**2, (2 * std) ** 2, (2 * std) ** 2]), status)
+    cov = np.diag([std**2, std**2, (2 * std) ** 2, (2 * std) ** 2])
+    return TargetEstimate(stamp, x, y, vx, vy, cov, status)
 
 
 def reports(stamp, robots, points, target, mode=RobotMode.FOLLOW_PLAN, ids=None) -> list[RobotReport]:
@@ -37,6 +38,5 @@ def reports(stamp, robots, points, target, mode=RobotMode.FOLLOW_PLAN, ids=None)
 
 @pytest.fixture
 def scene():
-    """The builders above, for tests (pytest's importlib mode keeps test modules from importing each other)."""
-
+    """The builders above (pytest's importlib mode keeps test modules from importing each other)."""
     return SimpleNamespace(wall=wall, corridor=corridor, estimate=estimate, reports=reports)

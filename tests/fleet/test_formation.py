@@ -7,7 +7,7 @@ import pytest
 
 from fleet.formation import FormationConfig, choose_points
 from fleet.potential_field import FieldConfig, PotentialField
-from fleet.target_map import GridSpec, TargetMap, TargetMapConfig
+from fleet.target_map import TargetMap, TargetMapConfig
 from msgs.geometry import Pose2D
 
 CFG = FieldConfig()
@@ -21,9 +21,9 @@ def field_and_state(points, moving=True, cfg=CFG):
     return field, field.evaluate(tmap.occupancy(Pose2D(), 0.0), moving)
 
 
-def distance_to(points, obstacles):
-    return np.min(np.hypot(points[:, None, 0] - obstacles[None, :, 0], points[:, None, 1] - obstacles[None, :, 1]),
-                  axis=1)
+def nearest(points, others):
+    """(K,) distance from each point to the closest of `others`."""
+    return np.min(np.hypot(*(points[:, None, :] - others[None, :, :]).transpose(2, 0, 1)), axis=1)
 
 
 def test_in_a_corridor_narrower_than_the_band_the_formation_is_a_line_behind_the_target(scene):
@@ -57,7 +57,7 @@ def test_goals_keep_clear_of_obstacles_the_target_cone_and_each_other(scene, n):
     field, state = field_and_state(obstacles)
     pts = choose_points(field, state, n, FormationConfig())
     assert len(pts) == n
-    assert (distance_to(pts, obstacles) >= CFG.robot_radius + CFG.safety_margin).all()
+    assert (nearest(pts, obstacles) >= CFG.robot_radius + CFG.safety_margin).all()
     bearing, r = np.arctan2(pts[:, 1], pts[:, 0]), np.hypot(*pts.T)
     assert not ((np.abs(bearing) <= CFG.cone_half_angle) & (r <= CFG.cone_length)).any()
     assert (r >= CFG.inner_radius).all()
@@ -97,7 +97,5 @@ def test_last_plans_points_are_kept_when_they_still_fit():
     previous = np.array([[-1.5, 0.5], [0.0, -1.2], [-0.5, 1.5]])
     pts = choose_points(field, state, 3, FormationConfig(hold_weight=1.0, hold_radius=0.5), previous)
     fresh = choose_points(field, state, 3, FormationConfig(hold_weight=0.0))
-    moved = lambda a: np.min(np.hypot(a[:, None, 0] - previous[None, :, 0], a[:, None, 1] - previous[None, :, 1]),  # noqa: E731
-                             axis=0)
-    assert moved(pts).max() <= 0.15
-    assert moved(fresh).max() > 0.15
+    assert nearest(previous, pts).max() <= 0.15
+    assert nearest(previous, fresh).max() > 0.15

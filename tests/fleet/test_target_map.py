@@ -42,7 +42,8 @@ def test_a_walking_pedestrian_leaves_a_trail_that_fades_after_trail_time(scene):
 
 def test_robot_and_target_bodies_are_cleared(scene):
     tmap = TargetMap(TargetMapConfig())
-    ring = lambda c, r: c + r * np.stack([np.cos(np.linspace(0, 6.28, 60)), np.sin(np.linspace(0, 6.28, 60))], 1)  # noqa: E731
+    a = np.linspace(0, 2 * np.pi, 60)
+    ring = lambda c, r: c + r * np.stack([np.cos(a), np.sin(a)], 1)  # noqa: E731
     robot, target, box = np.array([1.5, 0.0]), np.zeros(2), np.array([-2.0, 2.0])
     pts = np.concatenate([ring(robot, 0.2), ring(target, 0.3), ring(box, 0.3)])
     tmap.add(0.0, pts, robot[None], 0.2, target, 0.3)
@@ -61,5 +62,6 @@ def test_points_off_the_grid_and_non_finite_points_are_ignored():
 def test_grid_index_round_trip():
     grid = GridSpec(120, 0.1)
     xy = np.array([[-5.95, 5.95], [0.05, -0.05], [3.33, 1.21]])
-    np.testing.assert_allclose(grid.flat_to_xy(grid.flat_index(xy)), [[-5.95, 5.95], [0.05, -0.05], [3.35, 1.25]])
+    centres = grid.flat_to_xy(grid.flat_index(xy))
+    np.testing.assert_allclose(centres, [[-5.95, 5.95], [0.05, -0.05], [3.35, 1.25]])
     assert (grid.flat_index(np.array([[6.0, 0.0], [-6.01, 0.0]])) == -1).all()

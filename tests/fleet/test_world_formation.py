@@ -57,8 +57,8 @@ class Fleet:
                 target = TargetEstimate(t, *z, np.eye(4) * 0.5, TargetStatus.OCCLUDED)
             else:
                 target = None
-            out.append(RobotReport(f"r{i}", t, Pose2D.from_array(pose), 0.0, 0.0, RobotMode.FOLLOW_PLAN, target,
-                                   points.astype(np.float32)))
+            out.append(RobotReport(f"r{i}", t, Pose2D.from_array(pose), 0.0, 0.0, RobotMode.FOLLOW_PLAN,
+                                   target, points.astype(np.float32)))
         return out
 
     def step(self):
@@ -139,5 +139,5 @@ def test_with_one_robot_occluded_the_fused_target_stays_within_15_cm_of_the_trut
     while fleet.w.time < 20.0:
         plan = fleet.step()
         if plan is not None and fleet.w.time > 1.0:
-            errors.append(np.hypot(plan.target.x - fleet.w.target_pose[0], plan.target.y - fleet.w.target_pose[1]))
+            errors.append(np.hypot(*(plan.target.position - fleet.w.target_pose[:2])))
     assert len(errors) > 150 and max(errors) <= 0.15
