@@ -1,4 +1,4 @@
-"""The target-centred potential field F = F_ro + F_ra + F_a (the paper's formation field) and where a robot may stand.
+"""The target-centred potential field F = F_ro + F_ra + F_a and where a robot may stand.
 
 - F_ro, obstacle repulsion: inversely proportional to the distance to the closest obstacle, from a Euclidean
   distance transform of the target-centred map (scipy.ndimage.distance_transform_edt), computed once per
