@@ -1,0 +1,290 @@
+"""The zenoh edge: one session per process, typed pub/sub over `msgs.wire`, liveliness, JSON queries.
+
+The defaults follow the deployment contract of docs/protocol.md: peer mode on explicit endpoints, multicast
+scouting off, and a 1 s transport lease with 4 keep-alives per lease, so a peer that falls silent (power loss,
+a cable, a frozen process) is declared dead, and its liveliness tokens withdrawn, within about 1 s. A peer
+that exits or is killed closes its TCP link and is noticed at once.
+
+Callbacks from zenoh run on zenoh's own threads. Nothing here lets an exception escape into them: a malformed
+payload is counted per source key, logged once per source and dropped; a failing handler is logged.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Generic, TypeVar
+
+import zenoh
+
+from msgs import keys, wire
+from msgs.config import param
+from msgs.errors import ConfigError, DecodeError
+
+log = logging.getLogger(__name__)
+
+T = TypeVar("T")
+
+_PROTOCOLS = ("tcp", "udp", "tls", "quic", "unixsock-stream", "ws", "serial")
+
+
+@dataclass(frozen=True, slots=True)
+class ZenohSettings:
+    """How a process joins the fleet's zenoh network (the `[zenoh]` table of robot.toml and fleet.toml)."""
+
+    mode: str = param("peer", "peer: talk to other peers directly; client: go through a zenohd router",
+                      choices=("peer", "client"))
+    listen: tuple[str, ...] = param((), "endpoints to accept connections on, e.g. tcp/192.168.1.10:7447; "
+                                        "empty: accept none (this process only connects out)")
+    connect: tuple[str, ...] = param((), "endpoints to connect to (the coordinator, other peers or a "
+                                         "router); retried in the background until they answer")
+    multicast_scouting: bool = param(False, "discover peers by UDP multicast on the LAN "
+                                            "(off: explicit endpoints only)")
+    config_file: str = param("", "optional zenoh JSON5 config (TLS, access control, ...); the keys of this "
+                                 "table are applied over it")
+    lease: float = param(1.0, "a peer silent for this long is declared dead and its tokens withdrawn", "s",
+                         lo=0.1, hi=60.0)
+    keep_alive: int = param(4, "keep-alive messages sent per lease period", lo=1, hi=20)
+    connect_retry_max: float = param(1.0, "longest wait between two tries of an unanswered connect endpoint",
+                                     "s", lo=0.05, hi=60.0)
+
+    def __post_init__(self) -> None:
+        for name in ("listen", "connect"):
+            for endpoint in getattr(self, name):
+                proto, sep, address = endpoint.partition("/")
+                if not sep or not address or proto not in _PROTOCOLS:
+                    raise ConfigError(f"zenoh.{name}: {endpoint!r} is not an endpoint like "
+                                      f"tcp/127.0.0.1:7447 (protocols: {', '.join(_PROTOCOLS)})")
+        if self.mode == "client" and not self.connect:
+            raise ConfigError("zenoh.connect: client mode needs at least one router endpoint")
+        if self.mode == "client" and self.listen:
+            raise ConfigError("zenoh.listen: a client does not listen; use mode = \"peer\"")
+
+
+def zenoh_config(settings: ZenohSettings) -> zenoh.Config:
+    """The zenoh.Config for `settings`: the config file (if any) with this table's keys applied over it.
+
+    mode, multicast scouting, lease and keep-alive always come from the settings (they are this project's
+    contract). listen/connect replace the file's lists when given; without a file an empty listen list
+    means no listener at all, instead of zenoh's default of every interface on a random port.
+    """
+    cfg = zenoh.Config.from_file(settings.config_file) if settings.config_file else zenoh.Config()
+    cfg.insert_json5("mode", json.dumps(settings.mode))
+    cfg.insert_json5("scouting/multicast/enabled", json.dumps(settings.multicast_scouting))
+    cfg.insert_json5("transport/link/tx/lease", json.dumps(round(settings.lease * 1000)))
+    cfg.insert_json5("transport/link/tx/keep_alive", json.dumps(settings.keep_alive))
+    if settings.listen or not settings.config_file:
+        cfg.insert_json5("listen/endpoints", json.dumps(list(settings.listen)))
+    if settings.connect or not settings.config_file:
+        cfg.insert_json5("connect/endpoints", json.dumps(list(settings.connect)))
+    # Keep retrying unanswered endpoints in the background instead of failing the open: a robot may boot
+    # before the coordinator, and either may restart at any time.
+    cfg.insert_json5("connect/exit_on_failure", "false")
+    retry_max_ms = round(settings.connect_retry_max * 1000)
+    cfg.insert_json5("connect/retry", json.dumps({"period_init_ms": min(100, retry_max_ms),
+                                                  "period_max_ms": retry_max_ms,
+                                                  "period_increase_factor": 2}))
+    return cfg
+
+
+def open_session(settings: ZenohSettings) -> zenoh.Session:
+    """Open the process's zenoh session. Close it (or use it as a context manager) on the way out."""
+    session = zenoh.open(zenoh_config(settings))
+    log.info("zenoh session open zid=%s mode=%s listen=%s connect=%s multicast=%s lease_s=%.2f",
+             session.zid(), settings.mode, ",".join(settings.listen) or "-",
+             ",".join(settings.connect) or "-", settings.multicast_scouting, settings.lease)
+    return session
+
+
+class TypedPublisher:
+    """Publishes messages on one key, encoded by `msgs.wire.encode`.
+
+    `urgent=True` (fleet commands, e-stop) sends at interactive-high priority, express (not batched) and
+    blocking under congestion instead of dropping, so a stop is never queued behind scan data or lost.
+    """
+
+    def __init__(self, session: zenoh.Session, key: str, urgent: bool = False) -> None:
+        self.key = key
+        if urgent:
+            self._pub = session.declare_publisher(key, priority=zenoh.Priority.INTERACTIVE_HIGH, express=True,
+                                                  congestion_control=zenoh.CongestionControl.BLOCK)
+        else:
+            self._pub = session.declare_publisher(key)
+
+    def publish(self, message: Any) -> None:
+        self._pub.put(wire.encode(message))
+
+    def close(self) -> None:
+        self._pub.undeclare()
+
+    def __enter__(self) -> TypedPublisher:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+
+class TypedSubscriber(Generic[T]):
+    """Subscribes to `key_expr`, decodes every payload as `kind` and calls `on_message(key, message)`.
+
+    Malformed payloads (anything `msgs.wire.decode` rejects, or the wrong message type) are dropped and
+    counted per source key; the first one from each source is logged. `on_message` runs on a zenoh thread:
+    keep it short (store the message, set an event) and do the work in your own loop.
+    """
+
+    def __init__(self, session: zenoh.Session, key_expr: str, kind: type[T],
+                 on_message: Callable[[str, T], None]) -> None:
+        self.key_expr = key_expr
+        self.kind = kind
+        self._on_message = on_message
+        self._lock = threading.Lock()
+        self._malformed: Counter[str] = Counter()
+        self._received = 0
+        self._sub = session.declare_subscriber(key_expr, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
+        source = str(sample.key_expr)
+        try:
+            message = wire.decode(sample.payload.to_bytes(), expect=self.kind)
+        except DecodeError as exc:
+            with self._lock:
+                self._malformed[source] += 1
+                first = self._malformed[source] == 1
+            if first:
+                log.warning("malformed payload dropped key=%s expect=%s error=%s (further ones from this "
+                            "source are counted, not logged)", source, self.kind.__name__, exc)
+            return
+        with self._lock:
+            self._received += 1
+        try:
+            self._on_message(source, message)
+        except Exception:  # an escaping exception would end up in zenoh's thread; log it with its traceback
+            log.exception("message handler failed key=%s type=%s", source, self.kind.__name__)
+
+    @property
+    def malformed(self) -> dict[str, int]:
+        """Dropped payloads so far, per source key."""
+        with self._lock:
+            return dict(self._malformed)
+
+    @property
+    def received(self) -> int:
+        """Well-formed messages delivered so far."""
+        with self._lock:
+            return self._received
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+    def __enter__(self) -> TypedSubscriber[T]:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+
+def declare_alive(session: zenoh.Session, key: str) -> zenoh.LivelinessToken:
+    """A liveliness token on `key` (keys.robot_alive or keys.coordinator_alive), withdrawn when the session
+    closes, the process dies, or the peer stays silent for a lease. Keep the returned token referenced:
+    zenoh undeclares a token that is garbage-collected."""
+    return session.liveliness().declare_token(key)
+
+
+class RobotPresence:
+    """Which robots of a fleet hold a liveliness token, from a liveliness subscriber with history.
+
+    Tokens present before this object was made are reported as joins too. on_join(robot_id) and
+    on_leave(robot_id) run on a zenoh thread, once per change (a repeated announcement is not a new join).
+    """
+
+    def __init__(self, session: zenoh.Session, fleet: str, on_join: Callable[[str], None] | None = None,
+                 on_leave: Callable[[str], None] | None = None) -> None:
+        self._on_join = on_join
+        self._on_leave = on_leave
+        self._lock = threading.Lock()
+        self._alive: set[str] = set()
+        self._sub = session.liveliness().declare_subscriber(keys.all_robots_alive(fleet), self._on_sample,
+                                                            history=True)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        try:
+            robot_id = keys.robot_id_from_key(str(sample.key_expr))
+        except ValueError as exc:
+            log.warning("liveliness token ignored key=%s error=%s", sample.key_expr, exc)
+            return
+        joined = sample.kind == zenoh.SampleKind.PUT
+        with self._lock:
+            changed = (robot_id not in self._alive) if joined else (robot_id in self._alive)
+            if joined:
+                self._alive.add(robot_id)
+            else:
+                self._alive.discard(robot_id)
+        if not changed:
+            return
+        log.info("robot %s robot_id=%s", "joined" if joined else "left", robot_id)
+        callback = self._on_join if joined else self._on_leave
+        if callback is None:
+            return
+        try:
+            callback(robot_id)
+        except Exception:  # never into zenoh's thread
+            log.exception("presence handler failed robot_id=%s joined=%s", robot_id, joined)
+
+    def alive(self) -> frozenset[str]:
+        with self._lock:
+            return frozenset(self._alive)
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+    def __enter__(self) -> RobotPresence:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+
+def serve_json(session: zenoh.Session, key: str, snapshot: Callable[[], Any]) -> zenoh.Queryable:
+    """A queryable on `key` that answers every query with `json.dumps(snapshot())`.
+
+    `snapshot` runs on a zenoh thread and must be quick and thread-safe (return a copy of the state). If it
+    fails, the query gets an error reply naming the failure instead of silence.
+    """
+
+    def answer(query: zenoh.Query) -> None:
+        try:
+            body = json.dumps(snapshot(), allow_nan=False)
+        except Exception as exc:  # report to the asker; never into zenoh's thread
+            log.exception("status snapshot failed key=%s", key)
+            query.reply_err(f"{type(exc).__name__}: {exc}")
+            return
+        query.reply(key, body, encoding=zenoh.Encoding.APPLICATION_JSON)
+
+    return session.declare_queryable(key, answer)
+
+
+class QueryError(RuntimeError):
+    """A JSON query got no usable answer (nobody answered in time, an error reply, or not JSON)."""
+
+
+def query_json(session: zenoh.Session, key: str, timeout: float = 1.0) -> Any:
+    """Ask the queryable on `key` and return its decoded JSON answer; raises QueryError, never hangs past
+    `timeout` seconds."""
+    problems = []
+    for reply in session.get(key, timeout=timeout):
+        if reply.ok is None:
+            problems.append(f"error reply: {reply.err.payload.to_string()}")
+            continue
+        try:
+            return json.loads(reply.ok.payload.to_string())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            problems.append(f"reply from {reply.ok.key_expr} is not JSON: {exc}")
+    if problems:
+        raise QueryError(f"{key}: " + "; ".join(problems))
+    raise QueryError(f"{key}: no answer within {timeout:.1f} s")
