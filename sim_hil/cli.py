@@ -1,5 +1,6 @@
-"""`follow-sim`: the simulator's command line. One subcommand per module: `bench` and `demo` now; each
-subcommand registers itself with an `add_*` function, so later ones (`run`, `eval`) slot in the same way."""
+"""`follow-sim`: the simulator's command line. One subcommand per module (`bench`, `demo`, `eval`); each
+subcommand registers itself with an `add_*` function in `build_parser`, so later ones (`run`) slot in the same
+way."""
 
 from __future__ import annotations
 
@@ -55,12 +56,62 @@ def add_demo(sub) -> None:
     p.set_defaults(func=_demo)
 
 
+def _eval(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from sim_hil import evaluation as ev
+
+    model = ev.resolve_model(args.planner, args.model)
+    planner = f"ONNX policy {model}" if model else "dynamic-window (classical) planner"
+    out = Path(args.out)
+    meta = {"episodes": args.episodes, "seed": args.seed, "planner": planner, "plan_rate_hz": args.plan_rate}
+    if args.table == "local":
+        from sim_hil.local_eval import LOCAL_SCENES
+        from sim_hil.scenarios import load_scenario
+
+        total = sum(load_scenario(s).steps for s in LOCAL_SCENES)  # episodes of a scene step together
+        with tqdm(total=total, desc="eval local", unit="step", file=sys.stderr) as bar:
+            result = ev.local_table(args.episodes, args.seed, model, progress=bar.update)
+    else:
+        cells = ev.formation_cells() if args.table == "formation" else ev.overall_cells(args.duration)
+        with tqdm(total=len(cells) * args.episodes, desc=f"eval {args.table}", unit="episode",
+                  file=sys.stderr) as bar:
+            run = ev.formation_table if args.table == "formation" else ev.overall_table
+            kw = {"duration": args.duration} if args.table == "overall" else {}
+            result = run(args.episodes, args.seed, model_path=model, plan_rate_hz=args.plan_rate,
+                         workers=args.workers, out=out, progress=bar.update, **kw)
+    files = ev.write_outputs(args.table, result, out, meta)
+    logging.getLogger(__name__).info("eval table=%s %s", args.table, " ".join(f"{k}={v}" for k, v in files.items()))
+    print(ev.markdown(args.table, result, planner), file=sys.stderr)
+    print(json.dumps(ev.contract_view(result, args.table)))
+    return 0
+
+
+def add_eval(sub) -> None:
+    p = sub.add_parser("eval", help="the paper's tables in the fast simulator: JSON, markdown and plots")
+    p.add_argument("--table", choices=("formation", "local", "overall"), required=True,
+                   help="formation: Table I; local: Table II; overall: Table III")
+    p.add_argument("--episodes", type=int, default=50, help="episodes per cell")
+    p.add_argument("--seed", type=int, default=0, help="episode k of every cell runs with seed S + k")
+    p.add_argument("--planner", choices=("auto", "policy", "classical"), default="auto",
+                   help="local planner: the ONNX policy, the dynamic-window planner, or the policy when "
+                        "models/shipped/policy.onnx exists")
+    p.add_argument("--model", default=None, help="ONNX policy (default: models/shipped/policy.onnx)")
+    p.add_argument("--plan-rate", type=float, default=5.0, help="coordinator planning rate, Hz")
+    p.add_argument("--duration", type=float, default=None,
+                   help="overall only: episode length, s (default: the crowd scene's)")
+    p.add_argument("--workers", type=int, default=1, help="episodes run in a pool of this many processes")
+    p.add_argument("--out", default="out/eval", help="folder for JSON, markdown and PNG")
+    p.set_defaults(func=_eval)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="follow-sim", description=__doc__.split("\n")[0])
     parser.add_argument("--log-level", default="INFO")
     sub = parser.add_subparsers(dest="command", required=True)
     add_bench(sub)
     add_demo(sub)
+    add_eval(sub)
     return parser
 
 
