@@ -45,6 +45,7 @@ def _policy_model(spec: ObservationSpec, tmp: Path) -> tuple[Path, object | None
     torch_model = None
     try:
         from onboard.reference_actor import build_actor, export_actor
+
         torch_model = build_actor(spec)
     except ImportError:
         pass
@@ -76,17 +77,21 @@ def run(iterations: int = 2000, warmup: int = 100, beams: int = 360) -> dict:
             t = k * dt
             target = np.array([1.5 + 0.3 * math.sin(0.1 * t), 0.3 * math.cos(0.1 * t)])
             # the robot drives a gentle arc around the room's centre (the bench measures time, not behaviour)
-            pose = np.array([pose[0] + v * dt * math.cos(pose[2]), pose[1] + v * dt * math.sin(pose[2]),
-                             pose[2] + w * dt])
+            pose = np.array(
+                [pose[0] + v * dt * math.cos(pose[2]), pose[1] + v * dt * math.sin(pose[2]), pose[2] + w * dt]
+            )
             if abs(pose[0]) > 3.0 or abs(pose[1]) > 2.5:
                 pose = np.array([0.0, 0.0, pose[2]])
             wl += (v - 0.5 * w * b) / r * dt
             wr += (v + 0.5 * w * b) / r * dt
             scan = LaserScan(t, -math.pi, 2.0 * math.pi / beams, 0.1, 10.0, _room_ranges(pose, target, beams))
             ws = WheelState(t, wl, wr, (v - 0.5 * w * b) / r, (v + 0.5 * w * b) / r)
-            est = TargetEstimate(t, float(target[0]), float(target[1]), 0.0, 0.0, np.eye(4) * 0.01,
-                                 TargetStatus.TRACKING)
-            plan = FormationPlan(t, k, "single", est, (cfg.robot_id,), np.array([[target[0] - 1.0, target[1]]]))
+            est = TargetEstimate(
+                t, float(target[0]), float(target[1]), 0.0, 0.0, np.eye(4) * 0.01, TargetStatus.TRACKING
+            )
+            plan = FormationPlan(
+                t, k, "single", est, (cfg.robot_id,), np.array([[target[0] - 1.0, target[1]]])
+            )
             t0 = time.perf_counter()
             out = core.step(scan, ws, plan, est, t, clock=time.perf_counter)
             t1 = time.perf_counter()
@@ -94,8 +99,9 @@ def run(iterations: int = 2000, warmup: int = 100, beams: int = 360) -> dict:
                 total.append(t1 - t0)
                 for s in STAGES:
                     stage[s].append(out.stage_s[s])
-        obs = build_observation(spec, core.maps.grids(core.history.at(t)), np.zeros((spec.goal_history, 2)),
-                                np.zeros(2))
+        obs = build_observation(
+            spec, core.maps.grids(core.history.at(t)), np.zeros((spec.goal_history, 2)), np.zeros(2)
+        )
         batched = {k: v[None] for k, v in obs.items()}
         ort_t = []
         for _ in range(warmup + iterations):
@@ -105,6 +111,7 @@ def run(iterations: int = 2000, warmup: int = 100, beams: int = 360) -> dict:
         torch_p50 = None
         if torch_model is not None:
             import torch
+
             torch.set_num_threads(1)
             feeds = [torch.from_numpy(batched[n]) for n in ("maps", "goals", "velocity")]
             tt = []
@@ -114,15 +121,25 @@ def run(iterations: int = 2000, warmup: int = 100, beams: int = 360) -> dict:
                     torch_model(*feeds)
                     tt.append(time.perf_counter() - t0)
             torch_p50 = _pct(tt[warmup:], 50)
-    result: dict = {"beams": beams, "iterations": iterations, "model": str(model_path.name),
-                    "total_ms_p50": _pct(total, 50), "total_ms_p99": _pct(total, 99)}
+    result: dict = {
+        "beams": beams,
+        "iterations": iterations,
+        "model": str(model_path.name),
+        "total_ms_p50": _pct(total, 50),
+        "total_ms_p99": _pct(total, 99),
+    }
     for s in STAGES:
         result[f"{s}_ms_p50"] = _pct(stage[s], 50)
         result[f"{s}_ms_p99"] = _pct(stage[s], 99)
     result["policy_ort_ms_p50"] = _pct(ort_t[warmup:], 50)
     result["policy_torch_ms_p50"] = torch_p50
-    result["torch_model"] = ("same network" if torch_model is not None and not SHIPPED_MODEL.exists() else
-                             "reference architecture, random weights" if torch_model is not None else None)
+    result["torch_model"] = (
+        "same network"
+        if torch_model is not None and not SHIPPED_MODEL.exists()
+        else "reference architecture, random weights"
+        if torch_model is not None
+        else None
+    )
     return result
 
 

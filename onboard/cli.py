@@ -9,6 +9,7 @@ import sys
 
 def _bench(args: argparse.Namespace) -> int:
     from onboard.bench import main as bench_main
+
     return bench_main(args)
 
 
@@ -16,7 +17,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="follow-onboard", description=__doc__)
     parser.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     sub = parser.add_subparsers(dest="command", required=True)
-    bench = sub.add_parser("bench", help="scan-to-command latency of the full pipeline, JSON on the last line")
+    bench = sub.add_parser(
+        "bench", help="scan-to-command latency of the full pipeline, JSON on the last line"
+    )
     bench.add_argument("--iterations", type=int, default=2000, help="timed cycles")
     bench.add_argument("--warmup", type=int, default=100, help="untimed cycles first")
     bench.set_defaults(func=_bench)

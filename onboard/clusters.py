@@ -1,8 +1,10 @@
 """Scan segmentation: consecutive valid beams form one cluster until the range jumps or the points part.
 
 Two neighbouring returns belong together when |r_i - r_{i+1}| <= jump_abs + jump_rel * min(r_i, r_{i+1}) and
-their Euclidean distance is <= max_gap (the classic 'jump distance' segmentation, e.g. Premebida & Nunes 2005).
-A gap of missing returns (inf) also splits. With a full 360-degree scan the last and first beams are neighbours.
+their Euclidean distance is <= max_gap (the classic 'jump distance' segmentation, e.g. Premebida & Nunes
+2005).
+A gap of missing returns (inf) also splits. With a full 360-degree scan the last and first beams are
+neighbours.
 """
 
 from __future__ import annotations
@@ -19,8 +21,9 @@ from msgs.config import param
 class ClusterConfig:
     jump_abs: float = param(0.15, "range jump that always splits", "m", lo=0.0, hi=5.0)
     jump_rel: float = param(0.05, "extra allowed range jump per metre of range", lo=0.0, hi=1.0)
-    max_gap: float = param(0.2, "largest distance between neighbouring points of one cluster", "m",
-                           lo=0.01, hi=5.0)
+    max_gap: float = param(
+        0.2, "largest distance between neighbouring points of one cluster", "m", lo=0.01, hi=5.0
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -32,8 +35,11 @@ class Cluster:
     last_beam: int  # inclusive, modulo the beam count for a wrapped cluster
 
 
-def segment(ranges: np.ndarray, points: np.ndarray, angle_increment: float, cfg: ClusterConfig) -> list[Cluster]:
-    """ranges (N,) raw (inf = no return), points (N, 2) the beams as points in any frame (rows of invalid beams
+def segment(
+    ranges: np.ndarray, points: np.ndarray, angle_increment: float, cfg: ClusterConfig
+) -> list[Cluster]:
+    """ranges (N,) raw (inf = no return), points (N, 2) the beams as points in any frame (rows of invalid
+    beams
     are ignored). Returns clusters in beam order (a cluster across a full circle's seam comes last)."""
     r = np.asarray(ranges, dtype=np.float64)
     n = r.size
@@ -65,6 +71,8 @@ def segment(ranges: np.ndarray, points: np.ndarray, angle_increment: float, cfg:
     sums = np.add.reduceat(pts, starts, axis=0)
     counts = np.diff(np.append(starts, order.size))
     widths = np.linalg.norm(pts[ends] - pts[starts], axis=1)
-    clusters = [Cluster(pts[s:e + 1], sums[c] / counts[c], float(widths[c]), int(order[s]), int(order[e]))
-                for c, (s, e) in enumerate(zip(starts, ends, strict=True))]
+    clusters = [
+        Cluster(pts[s : e + 1], sums[c] / counts[c], float(widths[c]), int(order[s]), int(order[e]))
+        for c, (s, e) in enumerate(zip(starts, ends, strict=True))
+    ]
     return sorted(clusters, key=lambda c: c.first_beam)

@@ -43,17 +43,27 @@ STAGES = ("odometry", "perception", "tracking", "goal", "policy", "safety", "rep
 @dataclass(frozen=True)
 class OnboardConfig:
     robot_id: str = param("r0", "this robot's id in the fleet's key space")
-    anchor: tuple[float, float, float] = param((0.0, 0.0, 0.0), "pose (x, y, theta) of this robot's odom frame "
-                                               "in the fleet frame: its start pose")
+    anchor: tuple[float, float, float] = param(
+        (0.0, 0.0, 0.0), "pose (x, y, theta) of this robot's odom frame in the fleet frame: its start pose"
+    )
     lidar_mount: tuple[float, float, float] = param((0.05, 0.0, 0.0), "lidar pose (x, y, theta) in base_link")
     model_path: str = param("", "ONNX policy file; empty: the dynamic-window planner drives")
-    target_hint: tuple[float, ...] = param((), "fleet-frame (x, y) of the target at start; empty: wait for a "
-                                           "designate command or the fleet's estimate")
+    target_hint: tuple[float, ...] = param(
+        (),
+        "fleet-frame (x, y) of the target at start; empty: wait for a "
+        "designate command or the fleet's estimate",
+    )
     report_points: int = param(90, "scan points per RobotReport (evenly decimated)", lo=0, hi=4096)
-    fleet_target_scale: float = param(2.0, "the fleet estimate's covariance is inflated by this before use "
-                                      "(it already contains this robot's own measurement)", lo=1.0, hi=100.0)
-    fleet_target_timeout: float = param(0.5, "a fleet estimate older than this is ignored", "s", lo=0.01,
-                                        hi=10.0)
+    fleet_target_scale: float = param(
+        2.0,
+        "the fleet estimate's covariance is inflated by this before use "
+        "(it already contains this robot's own measurement)",
+        lo=1.0,
+        hi=100.0,
+    )
+    fleet_target_timeout: float = param(
+        0.5, "a fleet estimate older than this is ignored", "s", lo=0.01, hi=10.0
+    )
     odometry: OdometryConfig = param(OdometryConfig(), "wheel odometry")
     clusters: ClusterConfig = param(ClusterConfig(), "scan segmentation")
     tracker: TrackerConfig = param(TrackerConfig(), "target tracker")
@@ -84,13 +94,15 @@ def target_to_fleet(est: TargetEstimate, anchor: Pose2D) -> TargetEstimate:
     p = anchor.apply(np.array([est.x, est.y]))[0]
     vel = rot @ np.array([est.vx, est.vy])
     cov = big @ est.covariance @ big.T
-    return TargetEstimate(est.stamp, float(p[0]), float(p[1]), float(vel[0]), float(vel[1]), cov, est.status,
-                          "fleet")
+    return TargetEstimate(
+        est.stamp, float(p[0]), float(p[1]), float(vel[0]), float(vel[1]), cov, est.status, "fleet"
+    )
 
 
 class OnboardCore:
-    def __init__(self, cfg: OnboardConfig, spec: ObservationSpec | None = None,
-                 policy: OnnxPolicy | None = None) -> None:
+    def __init__(
+        self, cfg: OnboardConfig, spec: ObservationSpec | None = None, policy: OnnxPolicy | None = None
+    ) -> None:
         self.cfg = cfg
         self.spec = spec or ObservationSpec()
         self.anchor = Pose2D(*cfg.anchor)
@@ -136,8 +148,10 @@ class OnboardCore:
         if odom is not None:
             self.history.add(odom)
             self.odom_stamp = odom.stamp
-        elif not all(math.isfinite(x) for x in (ws.stamp, ws.left_position, ws.right_position,
-                                                 ws.left_velocity, ws.right_velocity)):
+        elif not all(
+            math.isfinite(x)
+            for x in (ws.stamp, ws.left_position, ws.right_position, ws.left_velocity, ws.right_velocity)
+        ):
             self.odom_stamp = math.nan  # the governor stops on it until a valid message arrives
 
     def _perception(self, scan: LaserScan | None) -> np.ndarray | None:
@@ -153,8 +167,11 @@ class OnboardCore:
         if not len(self.history):
             return None
         n = len(scan.ranges)
-        poses = (self.history.at(scan.stamp + scan.time_increment * np.arange(n)) if scan.time_increment > 0
-                 else self.history.at(scan.stamp))
+        poses = (
+            self.history.at(scan.stamp + scan.time_increment * np.arange(n))
+            if scan.time_increment > 0
+            else self.history.at(scan.stamp)
+        )
         beams = beams_to_odom(scan, self.mount, poses)
         self.maps.add(beams)
         step = max(1, n // self.cfg.report_points) if self.cfg.report_points else 0
@@ -163,16 +180,24 @@ class OnboardCore:
             self.scan_fleet = self.anchor.apply(pts[np.isfinite(pts[:, 0])]).astype(np.float32)
         return beams
 
-    def _tracking(self, scan: LaserScan | None, beams: np.ndarray | None,
-                  fleet_target: TargetEstimate | None, now: float) -> TargetEstimate | None:
+    def _tracking(
+        self,
+        scan: LaserScan | None,
+        beams: np.ndarray | None,
+        fleet_target: TargetEstimate | None,
+        now: float,
+    ) -> TargetEstimate | None:
         if beams is not None:
             ranges = np.where(np.isfinite(beams[:, 0]), np.asarray(scan.ranges, dtype=np.float64), np.inf)
             clusters = segment(ranges, beams, scan.angle_increment, self.cfg.clusters)
             sensor = self.history.pose_at(scan.stamp).compose(self.mount)
             self.tracker.step(clusters, np.array([sensor.x, sensor.y]), scan.stamp)
-        if (fleet_target is not None and fleet_target.stamp > self._fleet_target_stamp
-                and now - fleet_target.stamp <= self.cfg.fleet_target_timeout
-                and fleet_target.status in (TargetStatus.TRACKING, TargetStatus.OCCLUDED)):
+        if (
+            fleet_target is not None
+            and fleet_target.stamp > self._fleet_target_stamp
+            and now - fleet_target.stamp <= self.cfg.fleet_target_timeout
+            and fleet_target.status in (TargetStatus.TRACKING, TargetStatus.OCCLUDED)
+        ):
             self._fleet_target_stamp = fleet_target.stamp
             self._fuse_fleet_target(fleet_target)
         return self.tracker.estimate(now)
@@ -199,15 +224,22 @@ class OnboardCore:
         if self.policy is None:
             pts = self.scan_points if self.scan_points is not None else np.zeros((0, 2))
             return self.planner.plan(pts, goals_body[-1], (self.odometry.v, self.odometry.w))
-        obs = build_observation(self.spec, self.maps.grids(pose), goals_body,
-                                np.array([self.odometry.v, self.odometry.w]))
+        obs = build_observation(
+            self.spec, self.maps.grids(pose), goals_body, np.array([self.odometry.v, self.odometry.w])
+        )
         return self.policy.act(obs)
 
     # --- the cycle ------------------------------------------------------------------------------------------
 
-    def step(self, scan: LaserScan | None, wheel_state: WheelState | None, plan: FormationPlan | None,
-             fleet_target: TargetEstimate | None, now: float,
-             clock: Callable[[], float] | None = None) -> StepOutput:
+    def step(
+        self,
+        scan: LaserScan | None,
+        wheel_state: WheelState | None,
+        plan: FormationPlan | None,
+        fleet_target: TargetEstimate | None,
+        now: float,
+        clock: Callable[[], float] | None = None,
+    ) -> StepOutput:
         """One control cycle at time `now`. Any input may be None (nothing new this cycle)."""
         times: dict[str, float] = {}
         t0 = clock() if clock else 0.0
@@ -249,7 +281,16 @@ class OnboardCore:
         fleet_pose = self.anchor.compose(Pose2D(float(pose[0]), float(pose[1]), float(pose[2])))
         target = target_to_fleet(est, self.anchor) if est is not None else None
         reason = res.reason or goal.reason
-        report = RobotReport(self.cfg.robot_id, now, fleet_pose, self.odometry.v, self.odometry.w, mode, target,
-                             self.scan_fleet, reason)
+        report = RobotReport(
+            self.cfg.robot_id,
+            now,
+            fleet_pose,
+            self.odometry.v,
+            self.odometry.w,
+            mode,
+            target,
+            self.scan_fleet,
+            reason,
+        )
         mark("report")
         return StepOutput(left, right, res.v, res.w, report, res, pv, pw, times)

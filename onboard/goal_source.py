@@ -1,6 +1,7 @@
 """Where the robot drives to this cycle: the coordinator's formation goal, or a local fallback, or nowhere.
 
-The plan's goal is in the fleet frame; the robot's anchor (the pose of its odom frame in the fleet frame) takes
+The plan's goal is in the fleet frame; the robot's anchor (the pose of its odom frame in the fleet frame)
+takes
 it into odom: g_odom = anchor^-1 (g_fleet). When the plan is older than `plan_timeout` (coordinator down, link
 lost), `fallback = "local"` puts the goal `follow_distance` behind the tracked target, opposite its velocity
 (or on the robot's side of it when the target stands still); `fallback = "stop"` gives no goal.
@@ -22,9 +23,12 @@ from msgs.messages import FormationPlan, RobotMode, TargetEstimate, TargetStatus
 class GoalConfig:
     plan_timeout: float = param(1.0, "a plan older than this is stale", "s", lo=0.01, hi=60.0)
     fallback: str = param("local", "what to do when the plan is stale", choices=("local", "stop"))
-    follow_distance: float = param(1.0, "local fallback goal: distance behind the target", "m", lo=0.0, hi=10.0)
-    still_speed: float = param(0.1, "below this target speed the fallback goal lies toward the robot", "m/s",
-                               lo=0.0, hi=5.0)
+    follow_distance: float = param(
+        1.0, "local fallback goal: distance behind the target", "m", lo=0.0, hi=10.0
+    )
+    still_speed: float = param(
+        0.1, "below this target speed the fallback goal lies toward the robot", "m/s", lo=0.0, hi=5.0
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,8 +72,9 @@ class GoalSource:
         if self.plan is None or plan.stamp >= self.plan.stamp:
             self.plan = plan
 
-    def goal(self, now: float, target: TargetEstimate | None, target_seen: float | None,
-             robot_xy: np.ndarray) -> Goal:
+    def goal(
+        self, now: float, target: TargetEstimate | None, target_seen: float | None, robot_xy: np.ndarray
+    ) -> Goal:
         """target: the onboard track (odom frame) or None; target_seen: stamp of its last measurement."""
         if self.plan is not None and now - self.plan.stamp <= self.cfg.plan_timeout:
             g = plan_goal_odom(self.plan, self.robot_id, self.anchor)

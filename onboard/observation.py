@@ -1,17 +1,21 @@
 """The observation and action contract between the robot and the trainer (DESIGN.md section 4).
 
-One frozen `ObservationSpec` and one function, `build_observation`, that both the robot (`onboard.core`) and the
+One frozen `ObservationSpec` and one function, `build_observation`, that both the robot (`onboard.core`) and
+the
 trainer call, so the network sees the same numbers in training and on the robot. The spec travels inside every
-exported model (ONNX metadata key `observation_spec`, JSON of `spec_to_dict`) and the robot refuses a model whose
+exported model (ONNX metadata key `observation_spec`, JSON of `spec_to_dict`) and the robot refuses a model
+whose
 spec differs from its own (`onboard.policy`).
 
 Grid layout: `maps[k, i, j]` is the cell whose centre is at x = x_min + (i + 0.5) * res (forward),
 y = y_min + (j + 0.5) * res (left) in the *current* base_link frame; k = 0 is the oldest scan, k = K - 1 the
 newest. A cell is 1.0 when at least one lidar return falls in it, else 0.0.
 
-Default spec, chosen for training cost (one TD3 update with a 3 x 40 x 40 map stack took about 70 ms here, so the
+Default spec, chosen for training cost (one TD3 update with a 3 x 40 x 40 map stack took about 70 ms here,
+so the
 map cannot grow much) and for what the robot can do:
-- K = 3 frames at the 10 Hz scan rate: 0.2 s of history, enough for a pedestrian at 1.3 m/s to move 0.26 m, about
+- K = 3 frames at the 10 Hz scan rate: 0.2 s of history, enough for a pedestrian at 1.3 m/s to move 0.26 m,
+about
   two cells, which is a visible trail.
 - 40 x 40 cells of 0.15 m: 6 m x 6 m. Forward-biased (x from -1.5 m to 4.5 m, y from -3 m to 3 m) because the
   robot never drives backwards (v >= 0): what is behind it matters only while it turns in place and for a
@@ -19,7 +23,8 @@ map cannot grow much) and for what the robot can do:
   speed of 0.7 m/s, far beyond the 0.3 m stopping distance. 0.15 m is about half a person's width (a person
   still covers one to two cells) and well under the safety governor's stop margin.
 - L = 8 goal positions (0.8 s) in the current robot frame, normalised over +-goal_range metres.
-- own velocity (v, w) normalised over the action ranges: v in [0, 0.7] m/s, w in [-1.5, 1.5] rad/s (paper, IV-A).
+- own velocity (v, w) normalised over the action ranges: v in [0, 0.7] m/s, w in [-1.5, 1.5] rad/s (paper,
+IV-A).
 """
 
 from __future__ import annotations
@@ -50,8 +55,15 @@ class ObservationSpec:
     def __post_init__(self) -> None:
         if min(self.frames, self.grid_h, self.grid_w, self.goal_history) < 1:
             raise ValueError(f"ObservationSpec: frames, grid and goal_history must be >= 1: {self}")
-        if not (self.resolution > 0 and self.goal_range > 0 and self.v_max > self.v_min and self.w_max > self.w_min):
-            raise ValueError(f"ObservationSpec: resolution, goal_range and action ranges must be positive: {self}")
+        if not (
+            self.resolution > 0
+            and self.goal_range > 0
+            and self.v_max > self.v_min
+            and self.w_max > self.w_min
+        ):
+            raise ValueError(
+                f"ObservationSpec: resolution, goal_range and action ranges must be positive: {self}"
+            )
 
     @property
     def x_max(self) -> float:
@@ -94,18 +106,23 @@ def spec_from_json(text: str) -> ObservationSpec:
 
 def spec_differences(a: ObservationSpec, b: ObservationSpec) -> list[str]:
     """Human-readable 'field: a != b' for every field that differs."""
-    return [f"{f.name}: {getattr(a, f.name)!r} != {getattr(b, f.name)!r}"
-            for f in dataclasses.fields(ObservationSpec) if getattr(a, f.name) != getattr(b, f.name)]
+    return [
+        f"{f.name}: {getattr(a, f.name)!r} != {getattr(b, f.name)!r}"
+        for f in dataclasses.fields(ObservationSpec)
+        if getattr(a, f.name) != getattr(b, f.name)
+    ]
 
 
-def build_observation(spec: ObservationSpec, maps: np.ndarray, goals: np.ndarray,
-                      velocity: np.ndarray) -> dict[str, np.ndarray]:
+def build_observation(
+    spec: ObservationSpec, maps: np.ndarray, goals: np.ndarray, velocity: np.ndarray
+) -> dict[str, np.ndarray]:
     """The policy input, every value in [0, 1] (paper, IV-B: 'all state vectors are normalized to [0, 1]').
 
     maps:     (..., K, H, W) occupancy from `onboard.perception.stack_grids` (already 0/1)
     goals:    (..., L, 2) goal positions in the current base_link frame, metres, oldest first
     velocity: (..., 2) own (v, w), m/s and rad/s
-    Returns {"maps": (..., 1, K, H, W), "goals": (..., L, 2), "velocity": (..., 2)}, all float32; the names and
+    Returns {"maps": (..., 1, K, H, W), "goals": (..., L, 2), "velocity": (..., 2)}, all float32; the names
+    and
     shapes are the ONNX input contract (docs/policy_contract.md). Any leading batch shape works.
     """
     maps = np.asarray(maps, dtype=np.float32)

@@ -22,11 +22,13 @@ from msgs.messages import Odometry, WheelState
 class OdometryConfig:
     wheel_radius: float = param(0.05, "wheel radius", "m", lo=0.005, hi=1.0)
     track_width: float = param(0.3, "distance between the two wheels' contact points", "m", lo=0.05, hi=3.0)
-    left_sign: int = param(1, "extra sign on the left wheel, for a driver that reports raw motor direction",
-                           choices=(-1, 1))
+    left_sign: int = param(
+        1, "extra sign on the left wheel, for a driver that reports raw motor direction", choices=(-1, 1)
+    )
     right_sign: int = param(1, "extra sign on the right wheel", choices=(-1, 1))
-    max_step: float = param(0.5, "an encoder interval longer than this restarts integration (dropout)", "s",
-                            lo=0.01, hi=10.0)
+    max_step: float = param(
+        0.5, "an encoder interval longer than this restarts integration (dropout)", "s", lo=0.01, hi=10.0
+    )
 
 
 def arc_step(pose: Pose2D, ds: float, dtheta: float) -> Pose2D:
@@ -79,8 +81,10 @@ class DiffDriveOdometry:
 class PoseHistory:
     """The last `capacity` odometry poses; `at(t)` interpolates (x, y, theta) at any stamp or array of stamps.
 
-    Between samples: linear in x, y and in the unwrapped heading. Past the newest sample: extrapolated with the
-    newest body velocity for at most `max_extrapolation` seconds (a scan can be stamped a few ms after the last
+    Between samples: linear in x, y and in the unwrapped heading. Past the newest sample: extrapolated with
+    the
+    newest body velocity for at most `max_extrapolation` seconds (a scan can be stamped a few ms after the
+    last
     encoder message); before the oldest sample: the oldest pose.
     """
 

@@ -2,7 +2,8 @@
 
 The paper (III-A): 'Sequential obstacle maps are stacked by being transformed into the current frame based on
 the odometry, so that the static obstacles in scans are overlaid together, while the dynamic obstacles are
-highlighted.' The stack keeps each scan's *points* in the odom frame and rasterises all K of them in the current
+highlighted.' The stack keeps each scan's *points* in the odom frame and rasterises all K of them in the
+current
 base_link frame every cycle: one exact rigid transform per point, no resampling blur from warping old grids.
 """
 
@@ -37,7 +38,8 @@ def scan_to_points(scan: LaserScan, mount: Pose2D) -> np.ndarray:
 
 
 def beams_to_odom(scan: LaserScan, mount: Pose2D, poses: np.ndarray) -> np.ndarray:
-    """(beams, 2) every beam's return in the odom frame, NaN rows for invalid beams (the segmentation needs the
+    """(beams, 2) every beam's return in the odom frame, NaN rows for invalid beams (the segmentation needs
+    the
     beam order). `poses` is the robot pose (3,) at scan.stamp, or (beams, 3), one per beam
     (stamp + i * time_increment), which undoes the robot's motion during one revolution."""
     ok = beam_mask(scan)
@@ -46,8 +48,9 @@ def beams_to_odom(scan: LaserScan, mount: Pose2D, poses: np.ndarray) -> np.ndarr
     base = mount.apply(np.stack([r * np.cos(a), r * np.sin(a)], axis=-1))
     p = np.asarray(poses, dtype=np.float64)
     c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
-    return np.stack([p[..., 0] + c * base[:, 0] - s * base[:, 1],
-                     p[..., 1] + s * base[:, 0] + c * base[:, 1]], axis=-1)
+    return np.stack(
+        [p[..., 0] + c * base[:, 0] - s * base[:, 1], p[..., 1] + s * base[:, 0] + c * base[:, 1]], axis=-1
+    )
 
 
 def rasterize(points: np.ndarray, spec: ObservationSpec) -> np.ndarray:
@@ -108,5 +111,5 @@ class MapStack:
         n = max(len(f) for f in frames)
         padded = np.full((spec.frames, max(n, 1), 2), np.nan)
         for k, f in enumerate(frames):
-            padded[k, :len(f)] = f
+            padded[k, : len(f)] = f
         return stack_grids(padded, pose, spec)

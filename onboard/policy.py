@@ -3,7 +3,8 @@
 The model contract (docs/policy_contract.md): inputs "maps" (B, 1, K, H, W), "goals" (B, L, 2) and
 "velocity" (B, 2), all float32 in [0, 1] from `onboard.observation.build_observation`; output "action" (B, 2)
 in [-1, 1] (tanh), mapped here to v in [v_min, v_max], w in [w_min, w_max]. The model's metadata key
-"observation_spec" holds the JSON of the spec it was trained with; a model trained for any other spec is refused.
+"observation_spec" holds the JSON of the spec it was trained with; a model trained for any other spec is
+refused.
 """
 
 from __future__ import annotations
@@ -42,20 +43,26 @@ class OnnxPolicy:
         opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         self.path = Path(path)
-        self.session = ort.InferenceSession(str(self.path), sess_options=opts, providers=["CPUExecutionProvider"])
+        self.session = ort.InferenceSession(
+            str(self.path), sess_options=opts, providers=["CPUExecutionProvider"]
+        )
         self.spec = spec
         meta = self.session.get_modelmeta().custom_metadata_map
         if SPEC_METADATA_KEY not in meta:
-            raise PolicySpecError(f"{self.path}: no '{SPEC_METADATA_KEY}' in the model metadata; export it with "
-                                  f"the spec it was trained for")
+            raise PolicySpecError(
+                f"{self.path}: no '{SPEC_METADATA_KEY}' in the model metadata; export it with "
+                f"the spec it was trained for"
+            )
         try:
             model_spec = spec_from_json(meta[SPEC_METADATA_KEY])
         except (ValueError, TypeError, json.JSONDecodeError) as exc:
             raise PolicySpecError(f"{self.path}: unreadable '{SPEC_METADATA_KEY}': {exc}") from exc
         diff = spec_differences(model_spec, spec)
         if diff:
-            raise PolicySpecError(f"{self.path}: model was trained for another observation spec "
-                                  f"(model != robot): {'; '.join(diff)}")
+            raise PolicySpecError(
+                f"{self.path}: model was trained for another observation spec "
+                f"(model != robot): {'; '.join(diff)}"
+            )
         names = {i.name for i in self.session.get_inputs()}
         if names != set(INPUT_NAMES):
             raise PolicySpecError(f"{self.path}: inputs {sorted(names)}, expected {sorted(INPUT_NAMES)}")

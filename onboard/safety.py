@@ -1,6 +1,7 @@
 """The safety governor: last in the chain, independent of whatever planner produced the command.
 
-After the Nav2 collision monitor: every input has a timeout, stale or invalid data blocks motion, and each cycle
+After the Nav2 collision monitor: every input has a timeout, stale or invalid data blocks motion, and each
+cycle
 reports which rule acted (`SafetyAction`). Rules, in order:
  1. ESTOP     a latched e-stop holds zero until `release()`;
  2. STOP      a non-finite command or input, or any required input older than its timeout: zero, immediately;
@@ -33,26 +34,35 @@ class SafetyAction(IntEnum):
 
 @dataclass(frozen=True)
 class SafetyConfig:
-    v_min: float = param(0.0, "lowest linear speed (the paper's v >= 0: no reversing)", "m/s", lo=-2.0, hi=0.0)
+    v_min: float = param(
+        0.0, "lowest linear speed (the paper's v >= 0: no reversing)", "m/s", lo=-2.0, hi=0.0
+    )
     v_max: float = param(0.7, "highest linear speed", "m/s", lo=0.0, hi=5.0)
     w_max: float = param(1.5, "highest yaw rate magnitude", "rad/s", lo=0.0, hi=10.0)
-    a_max: float = param(1.0, "linear acceleration limit (and the braking deceleration in d(v))", "m/s^2",
-                         lo=0.01, hi=20.0)
+    a_max: float = param(
+        1.0, "linear acceleration limit (and the braking deceleration in d(v))", "m/s^2", lo=0.01, hi=20.0
+    )
     alpha_max: float = param(3.0, "yaw acceleration limit", "rad/s^2", lo=0.01, hi=50.0)
-    max_dt: float = param(0.2, "longest interval the acceleration limit integrates over", "s", lo=0.01, hi=2.0)
+    max_dt: float = param(
+        0.2, "longest interval the acceleration limit integrates over", "s", lo=0.01, hi=2.0
+    )
     scan_timeout: float = param(0.25, "scan older than this stops the robot", "s", lo=0.01, hi=10.0)
     odom_timeout: float = param(0.25, "odometry older than this stops the robot", "s", lo=0.01, hi=10.0)
-    target_timeout: float = param(3.5, "target measurement older than this stops a robot that follows it", "s",
-                                  lo=0.01, hi=60.0)
-    plan_timeout: float = param(1.0, "formation plan older than this stops a robot that follows it", "s",
-                                lo=0.01, hi=60.0)
+    target_timeout: float = param(
+        3.5, "target measurement older than this stops a robot that follows it", "s", lo=0.01, hi=60.0
+    )
+    plan_timeout: float = param(
+        1.0, "formation plan older than this stops a robot that follows it", "s", lo=0.01, hi=60.0
+    )
     robot_radius: float = param(0.2, "robot body radius", "m", lo=0.01, hi=5.0)
     lateral_margin: float = param(0.05, "extra half-width of the swept path", "m", lo=0.0, hi=2.0)
-    reaction_time: float = param(0.2, "T in d(v) = v*T + v^2/(2a): one control cycle plus actuation", "s",
-                                 lo=0.0, hi=5.0)
+    reaction_time: float = param(
+        0.2, "T in d(v) = v*T + v^2/(2a): one control cycle plus actuation", "s", lo=0.0, hi=5.0
+    )
     stop_margin: float = param(0.05, "added to the stopping distance", "m", lo=0.0, hi=2.0)
-    slowdown_distance: float = param(0.6, "slow-down zone extends this far beyond the stopping distance", "m",
-                                     lo=0.0, hi=10.0)
+    slowdown_distance: float = param(
+        0.6, "slow-down zone extends this far beyond the stopping distance", "m", lo=0.0, hi=10.0
+    )
     slowdown_ratio: float = param(0.5, "v is scaled by this inside the slow-down zone", lo=0.0, hi=1.0)
 
 
@@ -123,16 +133,23 @@ class SafetyGovernor:
         self.last_v, self.last_w, self.last_time = v, w, now
         return SafetyResult(v, w, action, reason)
 
-    def step(self, v: float, w: float, now: float, scan_points: np.ndarray | None,
-             stamps: dict[str, float | None]) -> SafetyResult:
-        """v, w: the planner's command; scan_points: the latest raw scan in base_link (N, 2); stamps: the stamp
-        of every input this command depends on, by name ("scan", "odom", "target", "plan"); None = never seen."""
+    def step(
+        self, v: float, w: float, now: float, scan_points: np.ndarray | None, stamps: dict[str, float | None]
+    ) -> SafetyResult:
+        """v, w: the planner's command; scan_points: the latest raw scan in base_link (N, 2);
+        stamps: the stamp of every input this command depends on, by name ("scan", "odom", "target",
+        "plan"); None = never seen."""
         c = self.cfg
         if self.latched:
             return self._out(0.0, 0.0, SafetyAction.ESTOP, self.latch_reason, now)
         if not math.isfinite(now):
-            return self._out(0.0, 0.0, SafetyAction.STOP, "nonfinite:clock", now if self.last_time is None
-                             else self.last_time)
+            return self._out(
+                0.0,
+                0.0,
+                SafetyAction.STOP,
+                "nonfinite:clock",
+                now if self.last_time is None else self.last_time,
+            )
         if not (math.isfinite(v) and math.isfinite(w)):
             return self._out(0.0, 0.0, SafetyAction.STOP, "nonfinite:command", now)
         if scan_points is None:
@@ -140,8 +157,12 @@ class SafetyGovernor:
         pts = np.asarray(scan_points, dtype=np.float64)
         if not np.isfinite(pts).all():
             return self._out(0.0, 0.0, SafetyAction.STOP, "nonfinite:scan", now)
-        timeouts = {"scan": c.scan_timeout, "odom": c.odom_timeout, "target": c.target_timeout,
-                    "plan": c.plan_timeout}
+        timeouts = {
+            "scan": c.scan_timeout,
+            "odom": c.odom_timeout,
+            "target": c.target_timeout,
+            "plan": c.plan_timeout,
+        }
         for name, stamp in stamps.items():
             if stamp is None:
                 return self._out(0.0, 0.0, SafetyAction.STOP, f"missing:{name}", now)

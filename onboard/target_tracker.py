@@ -25,25 +25,39 @@ from onboard.clusters import Cluster
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    target_radius: float = param(0.25, "radius of the target's lidar cross-section (circle model)", "m",
-                                 lo=0.02, hi=2.0)
+    target_radius: float = param(
+        0.25, "radius of the target's lidar cross-section (circle model)", "m", lo=0.02, hi=2.0
+    )
     min_width: float = param(0.15, "narrowest cluster (chord) that can be the target", "m", lo=0.0, hi=5.0)
     max_width: float = param(0.8, "widest cluster (chord) that can be the target", "m", lo=0.01, hi=10.0)
     min_points: int = param(4, "fewest returns in a target cluster", lo=1, hi=1000)
     measurement_std: float = param(0.03, "std of one lidar centre measurement", "m", lo=0.001, hi=2.0)
-    accel_std: float = param(1.0, "std of the target's acceleration (process noise)", "m/s^2", lo=0.01,
-                             hi=20.0)
+    accel_std: float = param(
+        1.0, "std of the target's acceleration (process noise)", "m/s^2", lo=0.01, hi=20.0
+    )
     init_speed_std: float = param(0.7, "velocity std at designation", "m/s", lo=0.01, hi=10.0)
     gate_chi2: float = param(13.8, "Mahalanobis gate d^2 (2 dof; 13.8 = 99.9 %)", lo=1.0, hi=100.0)
-    max_jump: float = param(1.2, "largest distance between prediction and an accepted measurement", "m",
-                            lo=0.05, hi=10.0)
+    max_jump: float = param(
+        1.2, "largest distance between prediction and an accepted measurement", "m", lo=0.05, hi=10.0
+    )
     lost_timeout: float = param(3.0, "coasting longer than this reports LOST", "s", lo=0.1, hi=60.0)
-    designate_radius: float = param(1.0, "a designation hint picks the nearest candidate within this", "m",
-                                    lo=0.05, hi=10.0)
-    max_fit_rms: float = param(0.025, "a cluster whose circle fit leaves a larger RMS residual is not the target",
-                               "m", lo=0.001, hi=1.0)
-    radius_tolerance: float = param(0.035, "a cluster of 6+ returns whose fitted radius differs more is not the "
-                                    "target", "m", lo=0.001, hi=2.0)
+    designate_radius: float = param(
+        1.0, "a designation hint picks the nearest candidate within this", "m", lo=0.05, hi=10.0
+    )
+    max_fit_rms: float = param(
+        0.025,
+        "a cluster whose circle fit leaves a larger RMS residual is not the target",
+        "m",
+        lo=0.001,
+        hi=1.0,
+    )
+    radius_tolerance: float = param(
+        0.035,
+        "a cluster of 6+ returns whose fitted radius differs more is not the target",
+        "m",
+        lo=0.001,
+        hi=2.0,
+    )
     max_speed: float = param(2.0, "velocity estimates are clipped to this speed", "m/s", lo=0.1, hi=20.0)
 
 
@@ -69,8 +83,9 @@ def circle_center(points: np.ndarray, radius: float, sensor: np.ndarray, iterati
     return c if np.hypot(*(c - centroid)) <= 2.0 * radius else start
 
 
-def robust_circle(points: np.ndarray, radius: float, start: np.ndarray, tol: float,
-                  iterations: int = 6) -> tuple[np.ndarray, int]:
+def robust_circle(
+    points: np.ndarray, radius: float, start: np.ndarray, tol: float, iterations: int = 6
+) -> tuple[np.ndarray, int]:
     """Circle of known radius fitted from `start` (the track's prediction) to the points within `tol` of the
     current circle only: the target's arc when it touches another object in one merged segment.
     Returns (centre, number of inliers)."""
@@ -109,7 +124,8 @@ def fit_rms(points: np.ndarray, centre: np.ndarray, radius: float) -> float:
 
 
 class TargetTracker:
-    """One target. `designate(hint, now)`, then `step(clusters, sensor, stamp)` every scan; `estimate(now)`."""
+    """One target. `designate(hint, now)`, then `step(clusters, sensor, stamp)` every scan;
+    `estimate(now)`."""
 
     H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
 
@@ -133,7 +149,7 @@ class TargetTracker:
     def _start(self, z: np.ndarray, stamp: float) -> None:
         kf = KalmanFilter(dim_x=4, dim_z=2)
         kf.x = np.array([z[0], z[1], 0.0, 0.0])
-        s2, v2 = self.cfg.measurement_std ** 2, self.cfg.init_speed_std ** 2
+        s2, v2 = self.cfg.measurement_std**2, self.cfg.init_speed_std**2
         kf.P = np.diag([s2, s2, v2, v2])
         kf.H = self.H.copy()
         kf.R = np.eye(2) * s2
@@ -143,8 +159,10 @@ class TargetTracker:
         if self.kf is None or stamp <= self.t:
             return
         dt = stamp - self.t
-        self.kf.F = np.array([[1.0, 0.0, dt, 0.0], [0.0, 1.0, 0.0, dt], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
-        self.kf.Q = Q_discrete_white_noise(2, dt, self.cfg.accel_std ** 2, block_size=2, order_by_dim=False)
+        self.kf.F = np.array(
+            [[1.0, 0.0, dt, 0.0], [0.0, 1.0, 0.0, dt], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+        )
+        self.kf.Q = Q_discrete_white_noise(2, dt, self.cfg.accel_std**2, block_size=2, order_by_dim=False)
         self.kf.predict()
         self.t = stamp
 
@@ -160,8 +178,10 @@ class TargetTracker:
             self.kf.x[2:] *= self.cfg.max_speed / speed
 
     def candidates(self, clusters: list[Cluster], sensor: np.ndarray) -> np.ndarray:
-        """(M, 2) fitted centres of the clusters that look like the target: the right size, and a circle of the
-        target's radius fits them (RMS residual <= max_fit_rms). With a track, a cluster that fails (the target
+        """(M, 2) fitted centres of the clusters that look like the target: the right size, and a circle of
+        the
+        target's radius fits them (RMS residual <= max_fit_rms). With a track, a cluster that fails (the
+        target
         touching a pedestrian or a wall merges into one segment) is tried again on its points near the
         prediction alone."""
         c = self.cfg
@@ -186,13 +206,17 @@ class TargetTracker:
                 continue
             centre, _ = robust_circle(pts, c.target_radius, pred, 3.0 * c.measurement_std)
             arc = pts[np.abs(np.hypot(*(pts - centre).T) - c.target_radius) <= 3.0 * c.measurement_std]
-            if (len(arc) >= max(3, c.min_points) and fit_rms(arc, centre, c.target_radius) <= c.max_fit_rms
-                    and (len(arc) < 6 or abs(free_radius(arc, centre) - c.target_radius) <= c.radius_tolerance)):
+            if (
+                len(arc) >= max(3, c.min_points)
+                and fit_rms(arc, centre, c.target_radius) <= c.max_fit_rms
+                and (len(arc) < 6 or abs(free_radius(arc, centre) - c.target_radius) <= c.radius_tolerance)
+            ):
                 out.append(centre)
         return np.array(out).reshape(-1, 2)
 
     def _occluders(self, cands: np.ndarray, sensor: np.ndarray) -> np.ndarray:
-        """(M,) True for candidates standing between the sensor and the predicted target, covering it: the thing
+        """(M,) True for candidates standing between the sensor and the predicted target, covering it: the
+        thing
         that hides the target is not the target (a pedestrian crossing the line of sight)."""
         pred = self.kf.x[:2]
         ray = pred - sensor
@@ -263,6 +287,8 @@ class TargetTracker:
         if dt > 0:
             f = np.eye(4)
             f[0, 2] = f[1, 3] = dt
-            q = Q_discrete_white_noise(2, dt, self.cfg.accel_std ** 2, block_size=2, order_by_dim=False)
+            q = Q_discrete_white_noise(2, dt, self.cfg.accel_std**2, block_size=2, order_by_dim=False)
             x, p = f @ x, f @ p @ f.T + q
-        return TargetEstimate(now, float(x[0]), float(x[1]), float(x[2]), float(x[3]), p, self.status(now), "odom")
+        return TargetEstimate(
+            now, float(x[0]), float(x[1]), float(x[2]), float(x[3]), p, self.status(now), "odom"
+        )

@@ -69,7 +69,9 @@ def test_pose_history_interpolates_and_unwraps_heading():
     h.add(Odometry(1.0, Pose2D(1.0, 2.0, -3.0), 1.0, 0.0))  # +0.28 rad across the +-pi seam
     x, y, th = h.at(0.5)
     assert (x, y) == pytest.approx((0.5, 1.0))
-    assert math.remainder(th - (3.0 + 0.5 * (2 * math.pi - 6.0)), 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
+    assert math.remainder(th - (3.0 + 0.5 * (2 * math.pi - 6.0)), 2 * math.pi) == pytest.approx(
+        0.0, abs=1e-12
+    )
     np.testing.assert_allclose(h.at(np.array([0.0, 1.0]))[:, :2], [[0.0, 0.0], [1.0, 2.0]])
 
 

@@ -54,7 +54,7 @@ def test_a_static_wall_stays_put_across_frames_while_the_robot_turns_and_drives(
         raw.append(rasterize(scan_to_points(scan, spec.lidar.mount), SPEC))
         if k >= SPEC.frames:
             compensated.append(_stack_overlap(stack.grids(pose)))
-            uncompensated.append(_stack_overlap(np.stack(raw[-SPEC.frames:])))
+            uncompensated.append(_stack_overlap(np.stack(raw[-SPEC.frames :])))
         world.step(np.array([[0.4, 1.2 if (k // 6) % 2 else -1.2]]))
     assert np.mean(compensated) >= 0.8
     assert np.mean(uncompensated) < 0.5  # without the re-projection the wall smears
@@ -76,8 +76,10 @@ def test_a_moving_pedestrian_leaves_a_trail():
             old, new = body.apply(history[-SPEC.frames]), body.apply(history[-1])
             for p in _lone_walkers(old, new, body.apply(world.target_pose[None, :2])):
                 grids = stack.grids(pose)
-                c_old, c_new = _centroid_near(grids[0], 0.5 * (old[p] + new[p])), _centroid_near(
-                    grids[-1], 0.5 * (old[p] + new[p]))
+                c_old, c_new = (
+                    _centroid_near(grids[0], 0.5 * (old[p] + new[p])),
+                    _centroid_near(grids[-1], 0.5 * (old[p] + new[p])),
+                )
                 if c_old is None or c_new is None:
                     continue
                 shift = c_new - c_old

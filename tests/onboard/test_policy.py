@@ -54,8 +54,9 @@ def test_policy_accepts_its_own_spec_and_acts_inside_the_ranges(actor_onnx):
     policy = OnnxPolicy(actor_onnx, spec)
     rng = np.random.default_rng(0)
     for _ in range(20):
-        obs = build_observation(spec, rng.random((3, 40, 40)) > 0.9, rng.normal(0, 3, (8, 2)),
-                                rng.uniform([0, -1.5], [0.7, 1.5]))
+        obs = build_observation(
+            spec, rng.random((3, 40, 40)) > 0.9, rng.normal(0, 3, (8, 2)), rng.uniform([0, -1.5], [0.7, 1.5])
+        )
         v, w = policy.act(obs)
         assert 0.0 <= v <= 0.7 and -1.5 <= w <= 1.5
 
@@ -68,8 +69,12 @@ def test_onnx_matches_torch_on_the_same_weights(actor_onnx):
     spec = ObservationSpec()
     model = build_actor(spec, seed=1)
     rng = np.random.default_rng(1)
-    obs = build_observation(spec, rng.random((2, 3, 40, 40)) > 0.8, rng.normal(0, 2, (2, 8, 2)),
-                            rng.uniform([0, -1.5], [0.7, 1.5], (2, 2)))
+    obs = build_observation(
+        spec,
+        rng.random((2, 3, 40, 40)) > 0.8,
+        rng.normal(0, 2, (2, 8, 2)),
+        rng.uniform([0, -1.5], [0.7, 1.5], (2, 2)),
+    )
     with torch.inference_mode():
         ref = model(*(torch.from_numpy(obs[k]) for k in ("maps", "goals", "velocity"))).numpy()
     out = OnnxPolicy(actor_onnx, spec).raw(obs)
@@ -78,7 +83,9 @@ def test_onnx_matches_torch_on_the_same_weights(actor_onnx):
 
 def test_observation_is_normalised_to_unit_interval():
     spec = ObservationSpec()
-    obs = build_observation(spec, np.ones((3, 40, 40)), np.array([[-100.0, 100.0]] * 8), np.array([0.7, -1.5]))
+    obs = build_observation(
+        spec, np.ones((3, 40, 40)), np.array([[-100.0, 100.0]] * 8), np.array([0.7, -1.5])
+    )
     assert obs["maps"].shape == (1, 3, 40, 40)
     assert obs["goals"].min() == 0.0 and obs["goals"].max() == 1.0
     np.testing.assert_array_equal(obs["velocity"], [1.0, 0.0])

@@ -26,7 +26,8 @@ def test_output_never_breaks_velocity_or_acceleration_limits(commands):
         now += dt
         out = gov.step(v, w, now, FAR_WALL, fresh(now))
         assert CFG.v_min <= out.v <= CFG.v_max and abs(out.w) <= CFG.w_max
-        # from rest at start-up the first cycle may ramp over max_dt (there is no earlier cycle to measure from)
+        # from rest at start-up the first cycle may ramp over max_dt (there is no earlier cycle to measure
+        # from)
         step = CFG.max_dt if k == 0 else min(dt, CFG.max_dt)
         assert abs(out.v - last[0]) <= CFG.a_max * step + 1e-12
         assert abs(out.w - last[1]) <= CFG.alpha_max * step + 1e-12
@@ -37,8 +38,12 @@ def test_output_never_breaks_velocity_or_acceleration_limits(commands):
 @given(st.sampled_from(["scan", "odom", "target", "plan"]), st.floats(0.0, 0.7), st.floats(0.01, 0.09))
 def test_stale_input_gives_zero_at_the_first_cycle_past_its_timeout(name, v, period):
     gov = SafetyGovernor(CFG)
-    timeout = {"scan": CFG.scan_timeout, "odom": CFG.odom_timeout, "target": CFG.target_timeout,
-               "plan": CFG.plan_timeout}[name]
+    timeout = {
+        "scan": CFG.scan_timeout,
+        "odom": CFG.odom_timeout,
+        "target": CFG.target_timeout,
+        "plan": CFG.plan_timeout,
+    }[name]
     stamp_of_input = 0.0
     now = 0.0
     while True:

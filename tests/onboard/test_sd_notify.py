@@ -43,8 +43,11 @@ def test_ready_is_sent_once_with_its_status(systemd):
         assert n.status("FOLLOW_PLAN\nINJECTED=1")
         assert n.stopping()
     msgs = fake.messages()
-    assert msgs == [["READY=1", "STATUS=devices up, session open"], ["STATUS=FOLLOW_PLAN INJECTED=1"],
-                    ["STOPPING=1"]]
+    assert msgs == [
+        ["READY=1", "STATUS=devices up, session open"],
+        ["STATUS=FOLLOW_PLAN INJECTED=1"],
+        ["STOPPING=1"],
+    ]
 
 
 def test_abstract_namespace_socket_is_reached(tmp_path):
