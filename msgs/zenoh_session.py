@@ -118,6 +118,11 @@ class TypedPublisher:
     def publish(self, message: Any) -> None:
         self._pub.put(wire.encode(message))
 
+    @property
+    def matched(self) -> bool:
+        """Whether some subscriber on a linked session matches this key right now."""
+        return self._pub.matching_status.matching
+
     def close(self) -> None:
         self._pub.undeclare()
 
