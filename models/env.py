@@ -218,7 +218,7 @@ class FollowEnv(gym.vector.VectorEnv):
         for b in range(self.B):
             self._reset_world(b)
         self.sensing.sense(self.world)
-        self.sensing.push_goals(self.goal)
+        self.sensing.push_goals(self.goal, self.world.robot_poses)
         self._views = self.sensing.views()
         return self._views.obs, {}
 
@@ -236,7 +236,7 @@ class FollowEnv(gym.vector.VectorEnv):
         for b, i in zip(*np.nonzero(info.collided), strict=True):
             self._respawn(int(b), int(i))  # a terminal transition: its final observation is never used
         self.sensing.sense(self.world)
-        self.sensing.push_goals(self.goal)
+        self.sensing.push_goals(self.goal, self.world.robot_poses)
         final = self.sensing.views()
 
         reward, arrived, lost, collided = reward_terms(c.reward, self.d_prev, d_now, info.collided,
@@ -262,7 +262,8 @@ class FollowEnv(gym.vector.VectorEnv):
             for b, i in zip(*np.nonzero(done), strict=True):
                 if not world_over[b]:
                     self._new_goals(int(b), np.array([i]))
-                self.sensing.restart_goal(int(b), int(i), self.goal[b, i])
+                self.sensing.restart_goal(int(b), int(i))
+            self.sensing.push_goals(self.goal, self.world.robot_poses, only=done)
             self._views = self.sensing.views()
         else:
             self._views = final

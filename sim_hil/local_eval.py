@@ -59,8 +59,10 @@ class LocalPlanner(Protocol):
 class BatchSensing:
     """Odometry, map stacks and goal histories of all robots of a `BatchWorld`, in each robot's odom frame.
 
-    Each robot's odom frame is anchored at its spawn pose (DESIGN.md 3): goals given in the world frame are
-    taken into odom through that anchor, so odometry drift shows up as it would on a robot. The world's encoders
+    Each robot's odom frame starts at its spawn pose (`anchors`). A goal is measured relative to the robot's
+    true pose, as its target tracker measures the target, and stored in the odom frame through the odometry
+    pose: the goal history and the map stack then move with the robot's own odometry, noise included, while
+    the slow drift of a 40-s run does not turn a catch scene into a dead-reckoning test. The world's encoders
     and lidar are read at the same instant (both after `step`), so the odometry pose is the pose at scan time.
     """
 
@@ -99,9 +101,9 @@ class BatchSensing:
         self.goals[b, i] = np.nan
         self._fresh[b, i] = True
 
-    def restart_goal(self, b: int, i: int, goal_world: np.ndarray) -> None:
-        """Robot i of world b gets a new goal (world frame): its history restarts, filled with it."""
-        self.goals[b, i] = to_body(np.asarray(goal_world, dtype=np.float64).reshape(1, 2), self.anchors[b, i])[0]
+    def restart_goal(self, b: int, i: int) -> None:
+        """Robot i of world b gets a new goal: its history restarts, filled with it at the next `push_goals`."""
+        self.goals[b, i] = np.nan
 
     def sense(self, world: BatchWorld, worlds=None) -> None:
         """Read encoders and lidar of every robot after a world step, or of the `worlds` (indices) just reset."""
@@ -128,16 +130,25 @@ class BatchSensing:
                 self.clearance[b, i] = np.sqrt((pts ** 2).sum(axis=1).min()) if len(pts) else np.inf
                 self._fresh[b, i] = False
 
-    def world_to_odom(self, xy_world: np.ndarray) -> np.ndarray:
-        """(B, R, 2) world points -> each robot's odom frame through its anchor."""
-        return to_body(xy_world[:, :, None, :], self.anchors)[:, :, 0, :]
+    def world_to_odom(self, xy_world: np.ndarray, true_poses: np.ndarray) -> np.ndarray:
+        """(B, R, 2) world points -> each robot's odom frame, measured relative to the robot's true pose (as its
+        target tracker measures the target) and placed through its odometry pose."""
+        rel = to_body(np.asarray(xy_world, dtype=np.float64)[:, :, None, :], true_poses)[:, :, 0, :]
+        c, s = np.cos(self.pose[..., 2]), np.sin(self.pose[..., 2])
+        return np.stack([self.pose[..., 0] + c * rel[..., 0] - s * rel[..., 1],
+                         self.pose[..., 1] + s * rel[..., 0] + c * rel[..., 1]], axis=-1)
 
-    def push_goals(self, goals_world: np.ndarray) -> None:
-        """This step's goals (B, R, 2, world frame) into the histories (a fresh history is filled with them)."""
-        g = self.world_to_odom(np.asarray(goals_world, dtype=np.float64))
+    def push_goals(self, goals_world: np.ndarray, true_poses: np.ndarray, only: np.ndarray | None = None) -> None:
+        """This step's goals (B, R, 2, world frame) into the histories (a fresh history is filled with them);
+        `true_poses` (B, R, 3): the robots' poses in the world. `only` (B, R) bool: fill just the fresh histories
+        of these robots, leaving the others as they are (a new goal within the same step)."""
+        g = self.world_to_odom(goals_world, true_poses)
         restart = np.isnan(self.goals[..., -1, 0])
-        self.goals[:, :, :-1] = self.goals[:, :, 1:]
-        self.goals[:, :, -1] = g
+        if only is None:
+            self.goals[:, :, :-1] = self.goals[:, :, 1:]
+            self.goals[:, :, -1] = g
+        else:
+            restart &= only
         self.goals[restart] = g[restart][:, None, :]  # onboard.core: the oldest goal fills the history
 
     def views(self) -> RobotViews:
@@ -205,7 +216,7 @@ def run_scene(scenario: Scenario, planner: LocalPlanner, episodes: int, seed: in
     collided = np.zeros(episodes, dtype=bool)
     caught_at = np.full(episodes, np.nan)
     for step in range(scenario.steps):
-        sensing.push_goals(world.target_pose[:, None, :2])
+        sensing.push_goals(world.target_pose[:, None, :2], world.robot_poses)
         views = sensing.views()
         cmd = np.where(running[:, None], planner.act(views), 0.0)
         info = world.step(cmd.reshape(episodes, 1, 2))
