@@ -81,7 +81,8 @@ def _eval(args: argparse.Namespace) -> int:
             result = run(args.episodes, args.seed, model_path=model, plan_rate_hz=args.plan_rate,
                          workers=args.workers, out=out, progress=bar.update, **kw)
     files = ev.write_outputs(args.table, result, out, meta)
-    logging.getLogger(__name__).info("eval table=%s %s", args.table, " ".join(f"{k}={v}" for k, v in files.items()))
+    written = " ".join(f"{k}={v}" for k, v in files.items())
+    logging.getLogger(__name__).info("eval table=%s %s", args.table, written)
     print(ev.markdown(args.table, result, planner), file=sys.stderr)
     print(json.dumps(ev.contract_view(result, args.table)))
     return 0

@@ -1,4 +1,5 @@
-"""`follow-sim eval`: the paper's three tables in the fast simulator (`sim_hil.fast_fleet`), over seeded episodes.
+"""`follow-sim eval`: the paper's three tables in the fast simulator (`sim_hil.fast_fleet`), over seeded
+episodes.
 
 - `formation` (Table I): scenes `corridor` and `circle`, three robots, 30 s each; the coordinator in `fixed`
   (points evenly around the target, blind to the map) or `potential` (the paper's field) mode. Per cell: the
@@ -44,7 +45,8 @@ PAPER = {
     "formation": {"corridor": {"fixed": (0.54, 0.834), "potential": (0.637, 1.0)},
                   "circle": {"fixed": (0.287, 0.95), "potential": (0.386, 1.0)}},  # (avg distance m, success)
     "local": {"passing": (1.0, 17.1), "crossing": (0.95, 15.8), "random": (0.90, 17.7)},  # (success, time s)
-    "overall": {"single": (57.9, 1.25), "fixed": (75.1, 0.826), "ours": (85.3, 1.05)},  # (score %, distance m)
+    # (score %, distance m)
+    "overall": {"single": (57.9, 1.25), "fixed": (75.1, 0.826), "ours": (85.3, 1.05)},
 }
 LABELS = {"fixed": "Fixed positions", "potential": "Potential field", "single": "Single robot",
           "ours": "Ours (potential field + local planner)"}
@@ -79,7 +81,8 @@ def run_episode(ep: Episode) -> dict:
             from fleet.plot import plot_plan
 
             Path(ep.plan_plot).parent.mkdir(parents=True, exist_ok=True)
-            plot_plan(ff.fleet, ep.plan_plot, f"{ep.scene}, seed {ep.seed}, t = {ff.time:.1f} s: {ep.mode} plan")
+            title = f"{ep.scene}, seed {ep.seed}, t = {ff.time:.1f} s: {ep.mode} plan"
+            plot_plan(ff.fleet, ep.plan_plot, title)
     record = rec.record()
     s = sc.success
     m = episode_metrics(record, ff.world.static_map, ff.world.robot_spec, "follow", s.catch_distance,
@@ -89,8 +92,8 @@ def run_episode(ep: Episode) -> dict:
 
         plot_episode(ep.plot, ff.world.static_map, record,
                      f"{ep.scene}, {ep.mode}, seed {ep.seed}: following score {m['following_score']:.1f} %, "
-                     f"distance {m['average_distance']:.2f} m", ff.world.robot_spec.radius, ff.world.target_radius,
-                     sc.bounds)
+                     f"distance {m['average_distance']:.2f} m", ff.world.robot_spec.radius,
+                     ff.world.target_radius, sc.bounds)
     m["plans_delivered_min"] = min(ff.stats.plans_delivered.values())
     m["plans"] = ff.stats.plans
     return m
@@ -103,7 +106,8 @@ def summarize(metrics: list[dict]) -> dict:
     return {
         "success_rate": sum(m["success"] for m in metrics) / n if n else 0.0,
         "following_score": float(np.mean([m["following_score"] for m in metrics])) if n else 0.0,
-        "avg_obstacle_distance_m": float(np.mean([m["average_distance"] for m in metrics])) if n else math.nan,
+        "avg_obstacle_distance_m": (float(np.mean([m["average_distance"] for m in metrics])) if n
+                                    else math.nan),
         "collisions": sum(m["collisions"]["total"] > 0 for m in metrics),
         "collision_events": sum(m["collisions"]["total"] for m in metrics),
         "episodes": n,
@@ -210,7 +214,8 @@ def markdown(table: str, result: dict, planner: str) -> str:
                          f"| {c['avg_obstacle_distance_m']:.3f} m (paper {p[1]} m) | {c['collisions']} "
                          f"| {c['episodes']} |")
     else:
-        lines += ["| | Success rate | Average time | collisions (episodes) | episodes |", "|---|---|---|---|---|"]
+        lines += ["| | Success rate | Average time | collisions (episodes) | episodes |",
+                  "|---|---|---|---|---|"]
         for scene, c in result.items():
             p = PAPER["local"].get(scene, (math.nan, math.nan))
             lines.append(f"| {scene} | {100 * c['success_rate']:.1f} % (paper {100 * p[0]:.0f} %) "
@@ -235,7 +240,8 @@ def plot_table(table: str, result: dict, path: Path) -> Path:
         metrics = ("average closest-obstacle distance (m)", "success rate (%)")
     elif table == "overall":
         names = list(OVERALL_METHODS)
-        ours = [[result[m]["following_score"] for m in names], [result[m]["avg_obstacle_distance_m"] for m in names]]
+        ours = [[result[m]["following_score"] for m in names],
+                [result[m]["avg_obstacle_distance_m"] for m in names]]
         paper = [[PAPER["overall"][m][0] for m in names], [PAPER["overall"][m][1] for m in names]]
         metrics = ("following score (%)", "average closest-obstacle distance (m)")
     else:

@@ -5,8 +5,9 @@ Each world step (one lidar revolution, `world.dt`): every robot's `OnboardCore.s
 wheel state from the world, and the newest plan and fused target it has received; its wheel commands are taken
 back to body (v, w) for `World.step`, exactly as the motor controller would drive them. Every message between
 robot and coordinator goes through `msgs.wire.encode`/`decode`, as over zenoh, so this loop keeps to the wire
-contract. The coordinator (`FleetCore.step`) plans at `plan_rate_hz` (DESIGN.md: 5-10 Hz) from the newest report
-of each robot; its plan reaches the robots at their next cycle (one scan of latency, like the network's).
+contract. The coordinator (`FleetCore.step`) plans at `plan_rate_hz` (DESIGN.md: 5-10 Hz) from the newest
+report of each robot; its plan reaches the robots at their next cycle (one scan of latency, like the
+network's).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from sim_hil.world.world import StepInfo
 class FastFleetConfig:
     plan_rate_hz: float = param(5.0, "coordinator planning rate (DESIGN.md: 5-10 Hz)", "Hz", lo=0.1, hi=100.0)
     model_path: str = param("", "ONNX policy for every robot; empty: the dynamic-window planner")
-    fleet: FleetConfig = param(FleetConfig(), "the coordinator (its mode picks potential field or a baseline)")
+    fleet: FleetConfig = param(FleetConfig(), "the coordinator (its mode: potential field or a baseline)")
     onboard: OnboardConfig = param(OnboardConfig(), "template for every robot: id, anchor, target hint, "
                                    "odometry geometry and lidar mount are filled in per robot")
     designate_target: bool = param(True, "each robot starts with the target's start position designated (the "
