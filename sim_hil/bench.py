@@ -2,12 +2,20 @@
 
 The headline, `world_robot_steps_per_s`, is B x R robot-steps per wall-clock second, where one batch step is
 `BatchWorld.step` followed by `BatchWorld.scan_ranges` for every robot (what training and evaluation do).
+
+`fleet_realtime_factor` is simulated seconds per wall-clock second of the fast in-process fleet
+(`sim_hil.fast_fleet`): the `crowd` scene with `robots` robots and `pedestrians` pedestrians, every robot's
+OnboardCore with the ONNX policy (the shipped one, else a random actor of the reference shape), the
+coordinator at `plan_rate_hz`. Beside it, where the wall time went: onboard cores, coordinator, and the rest
+(world, sensors, wire codec).
 """
 
 from __future__ import annotations
 
+import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -25,6 +33,62 @@ class BenchConfig:
     steps: int = 100
     warmup: int = 5  # compiles the lidar kernel (or loads it from numba's cache)
     seed: int = 0
+    fleet_seconds: float = 20.0  # simulated seconds of the fast fleet; 0 skips it
+    plan_rate_hz: float = 5.0
+
+
+def _timed(fn, total: list[float]):
+    def call(*args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            total[0] += time.perf_counter() - t0
+
+    return call
+
+
+def fleet_bench(cfg: BenchConfig) -> dict:
+    from onboard.observation import ObservationSpec
+    from sim_hil.evaluation import SHIPPED_MODEL
+    from sim_hil.fast_fleet import FastFleet, FastFleetConfig
+    from sim_hil.scenarios import load_scenario
+
+    sc = load_scenario("crowd")
+    sc = replace(sc, pedestrians=replace(sc.pedestrians, count=cfg.pedestrians))
+    spec = ObservationSpec()
+    with tempfile.TemporaryDirectory() as tmp:
+        if SHIPPED_MODEL.exists():
+            model, which = SHIPPED_MODEL, "shipped"
+        else:
+            from onboard.reference_actor import build_actor, export_actor
+
+            model = export_actor(build_actor(spec), spec, Path(tmp) / "random_actor.onnx")
+            which = "random actor"
+        ff = FastFleet(sc, seed=cfg.seed, n_robots=cfg.robots,
+                       cfg=FastFleetConfig(plan_rate_hz=cfg.plan_rate_hz, model_path=str(model)), spec=spec)
+    ff.run(1.0)  # first plans, numba kernels, onnxruntime warm-up
+    onboard, fleet = [0.0], [0.0]
+    for core in ff.robots:
+        core.step = _timed(core.step, onboard)
+    ff.fleet.step = _timed(ff.fleet.step, fleet)
+    plans0 = ff.stats.plans
+    start = time.perf_counter()
+    steps = ff.run(cfg.fleet_seconds)
+    wall = time.perf_counter() - start
+    n = len(steps)
+    plans = ff.stats.plans - plans0
+    return {
+        "fleet_realtime_factor": round(cfg.fleet_seconds / wall, 2),
+        "fleet_policy": which,
+        "fleet_plan_rate_hz": cfg.plan_rate_hz,
+        "fleet_onboard_ms_per_robot_step": round(1e3 * onboard[0] / (n * ff.world.n_robots), 3),
+        "fleet_coordinator_ms_per_call": round(1e3 * fleet[0] / max(1, n // ff._plan_every), 3),
+        "fleet_plans": plans,
+        "fleet_other_ms_per_step": round(1e3 * (wall - onboard[0] - fleet[0]) / n, 3),
+        "fleet_share_onboard": round(onboard[0] / wall, 3),
+        "fleet_share_coordinator": round(fleet[0] / wall, 3),
+    }
 
 
 def run_bench(cfg: BenchConfig) -> dict:
@@ -76,4 +140,5 @@ def run_bench(cfg: BenchConfig) -> dict:
         "step_ms": round(1e3 * step_s / cfg.steps, 3),
         "scan_ms": round(1e3 * scan_s / cfg.steps, 3),
         "world_robot_steps_per_s": round(cfg.worlds * cfg.robots * cfg.steps / total, 1),
+        **(fleet_bench(cfg) if cfg.fleet_seconds > 0 else {}),
     }

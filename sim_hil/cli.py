@@ -22,13 +22,15 @@ def _bench(args: argparse.Namespace) -> int:
         shapes=args.shapes,
         steps=args.steps,
         seed=args.seed,
+        fleet_seconds=args.fleet_seconds,
+        plan_rate_hz=args.plan_rate,
     )
     print(json.dumps(run_bench(cfg)))
     return 0
 
 
 def add_bench(sub) -> None:
-    p = sub.add_parser("bench", help="time the batch world (steps + lidar scans); JSON on the last line")
+    p = sub.add_parser("bench", help="time the batch world and the fast fleet; JSON on the last line")
     p.add_argument("--worlds", type=int, default=64)
     p.add_argument("--robots", type=int, default=3)
     p.add_argument("--beams", type=int, default=360)
@@ -36,6 +38,9 @@ def add_bench(sub) -> None:
     p.add_argument("--shapes", type=int, default=20, help="static obstacles per world, besides the walls")
     p.add_argument("--steps", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--fleet-seconds", type=float, default=20.0,
+                   help="simulated seconds of the fast fleet for fleet_realtime_factor (0: skip)")
+    p.add_argument("--plan-rate", type=float, default=5.0, help="the fast fleet's coordinator rate, Hz")
     p.set_defaults(func=_bench)
 
 
