@@ -1,0 +1,279 @@
+"""`follow-fleet run`: the coordinator process, the imperative shell around fleet.core.FleetCore.
+
+One zenoh session. zenoh's callback threads only store: the latest report per robot, joins and leaves
+(liveliness), fleet commands seen. The main thread runs the plan loop at `plan_rate`: the members' latest
+reports -> FleetCore.step(reports, now) -> the FormationPlan on sf/<fleet>/plan -> the recording -> systemd.
+A robot whose token vanishes wakes the loop, so the next plan, made at once, leaves it out.
+
+Membership: a robot is planned for while it holds its liveliness token and its last report is younger than
+`robot_lease`. Stamps are UNIX time (robots are NTP-synchronised; docs/protocol.md).
+
+SIGTERM and SIGINT wake the loop, which stops, withdraws the token and closes the session.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import signal
+import threading
+import time
+from collections import Counter, deque
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from fleet.core import FleetCore
+from fleet.fleet_config import CoordinatorConfig
+from fleet.operator import status_snapshot
+from msgs import keys
+from msgs.messages import FleetCommand, FormationPlan, RobotReport, TargetEstimate, TargetStatus
+from msgs.zenoh_session import (
+    RobotPresence,
+    TypedPublisher,
+    TypedSubscriber,
+    declare_alive,
+    open_session,
+    serve_json,
+)
+from onboard.sd_notify import SystemdNotifier, WatchdogGate
+
+log = logging.getLogger(__name__)
+
+_PENDING_MAX = 10_000  # reports / commands queued for the recording between two cycles; older ones dropped
+
+
+def members(alive: Iterable[str], reports: Mapping[str, RobotReport], now: float,
+            lease: float) -> list[RobotReport]:
+    """The reports to plan with: robots holding a token whose last report is at most `lease` s old."""
+    alive = set(alive)
+    return [r for rid, r in sorted(reports.items()) if rid in alive and now - r.stamp <= lease]
+
+
+class Coordinator:
+    """The coordinator on an open zenoh `session`. `run(stop)` plans until `stop` is set; `close()` withdraws
+    everything it declared (the session stays open: it belongs to the caller).
+
+    `fleet_log` (fleet.recording.FleetLog) receives everything seen and decided, for --record/--foxglove.
+    """
+
+    def __init__(self, cfg: CoordinatorConfig, session: zenoh.Session, fleet_log: Any = None,
+                 notifier: SystemdNotifier | None = None) -> None:
+        self.cfg = cfg
+        self.core = FleetCore(cfg.core)
+        self.fleet_log = fleet_log
+        self.notifier = notifier if notifier is not None else SystemdNotifier(None)
+        self._watchdog = WatchdogGate(self.notifier.watchdog_interval)
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._reports: dict[str, RobotReport] = {}
+        self._left: dict[str, float] = {}  # robot id -> when its token vanished, for status
+        self._pending_reports: deque[RobotReport] = deque(maxlen=_PENDING_MAX)
+        self._pending_commands: deque[FleetCommand] = deque(maxlen=_PENDING_MAX)
+        self._impostors: Counter[str] = Counter()
+        self._plan: FormationPlan | None = None
+        self._target: TargetEstimate | None = None
+        self._status_text = ""
+        self.cycles = 0
+        self.errors = 0
+
+        fleet = cfg.fleet
+        self._plan_pub = TypedPublisher(session, keys.plan(fleet))
+        self._presence = RobotPresence(session, fleet, on_leave=self._on_leave)
+        self._report_sub = TypedSubscriber(session, keys.all_reports(fleet), RobotReport, self._on_report)
+        self._command_sub = TypedSubscriber(session, keys.command(fleet), FleetCommand, self._on_command)
+        self._status = serve_json(session, keys.coordinator_status(fleet), self.status)
+        self._token = declare_alive(session, keys.coordinator_alive(fleet))
+        log.info("coordinator up fleet=%s mode=%s plan_rate_hz=%.1f robot_lease_s=%.2f", fleet,
+                 self.core.mode, cfg.plan_rate, cfg.robot_lease)
+
+    # zenoh threads: store and return.
+
+    def _on_report(self, key: str, report: RobotReport) -> None:
+        try:
+            key_id = keys.robot_id_from_key(key)
+        except ValueError:
+            key_id = None
+        if key_id != report.robot_id:
+            # A robot reports only for itself: its id is in the key it publishes on.
+            with self._lock:
+                self._impostors[key] += 1
+                first = self._impostors[key] == 1
+            if first:
+                log.warning("report dropped key=%s robot_id=%s: id does not match the key", key,
+                            report.robot_id)
+            return
+        with self._lock:
+            self._reports[report.robot_id] = report
+            self._left.pop(report.robot_id, None)
+            if self.fleet_log is not None:
+                self._pending_reports.append(report)
+
+    def _on_leave(self, robot_id: str) -> None:
+        with self._lock:
+            self._left[robot_id] = time.time()
+        self._wake.set()
+
+    def _on_command(self, _key: str, command: FleetCommand) -> None:
+        log.info("fleet command seen kind=%s robot_id=%s x=%.2f y=%.2f", command.kind.name,
+                 command.robot_id or "*", command.x, command.y)
+        if self.fleet_log is not None:
+            with self._lock:
+                self._pending_commands.append(command)
+
+    def status(self) -> dict[str, Any]:
+        """The status snapshot (fleet.operator schema). Thread-safe: the queryable calls it."""
+        with self._lock:
+            now = time.time()
+            return status_snapshot(self.cfg.fleet, now, self.core.mode, self._presence.alive(),
+                                   dict(self._reports), self._plan, self._target)
+
+    @property
+    def malformed(self) -> dict[str, int]:
+        """Payloads dropped so far, per source key: undecodable, or a report under another robot's key."""
+        counts = Counter(self._report_sub.malformed) + Counter(self._command_sub.malformed)
+        with self._lock:
+            counts.update(self._impostors)
+        return dict(counts)
+
+    # The loop.
+
+    def wake(self) -> None:
+        self._wake.set()
+
+    def run(self, stop: threading.Event) -> None:
+        """Plan every 1 / plan_rate s until `stop` is set (and `wake()` called, or the next tick)."""
+        self.notifier.ready(self._describe())
+        period = self.cfg.plan_period
+        next_tick = time.monotonic()
+        while not stop.is_set():
+            self.cycle()
+            next_tick = max(next_tick + period, time.monotonic())
+            self._wake.wait(max(0.0, next_tick - time.monotonic()))
+            self._wake.clear()
+        self.notifier.stopping()
+
+    def cycle(self) -> FormationPlan | None:
+        """One plan from the members' latest reports at the current time; published if there is one."""
+        now = time.time()
+        with self._lock:
+            self._forget(now)
+            planned = members(self._presence.alive(), self._reports, now, self.cfg.robot_lease)
+            new_reports = list(self._pending_reports)
+            commands = list(self._pending_commands)
+            self._pending_reports.clear()
+            self._pending_commands.clear()
+        try:
+            plan = self.core.step(planned, now)
+        except Exception:  # a bug in the core must not end the process; no watchdog ping for this cycle
+            self.errors += 1
+            log.exception("plan failed cycle=%d robots=%d", self.cycles, len(planned))
+            return None
+        if plan is not None:
+            self._plan_pub.publish(plan)
+        with self._lock:
+            self._plan = plan if plan is not None else self._plan
+            self._target = self._target_state(plan, now)
+        self.cycles += 1
+        if self.fleet_log is not None:
+            try:
+                self._record(now, new_reports, commands, plan)
+            except Exception:  # the recording is a by-product: it must never stop the plans
+                self.errors += 1
+                log.exception("recording failed cycle=%d", self.cycles)
+        if self._watchdog.cycle(True, time.monotonic()):
+            self.notifier.watchdog()
+        text = self._describe()
+        if text != self._status_text:
+            self.notifier.status(text)
+            self._status_text = text
+        return plan
+
+    def _forget(self, now: float) -> None:
+        for robot_id, left in list(self._left.items()):
+            if now - left > self.cfg.forget_after:
+                del self._left[robot_id]
+                self._reports.pop(robot_id, None)
+
+    def _target_state(self, plan: FormationPlan | None, now: float) -> TargetEstimate | None:
+        if plan is not None:
+            return plan.target
+        last = self.core.fusion.last_measured
+        if self._target is not None and (last is None or now - last > self.cfg.core.fusion.lost_timeout):
+            return dataclasses.replace(self._target, status=TargetStatus.LOST)
+        return self._target
+
+    def _record(self, now: float, reports: list[RobotReport], commands: list[FleetCommand],
+                plan: FormationPlan | None) -> None:
+        self.fleet_log.reports(reports, now)
+        for command in commands:
+            self.fleet_log.command(command, now)
+        if plan is not None:
+            self.fleet_log.plan(plan, self.core, now)
+        self.fleet_log.status(self.status(), now)
+
+    def _describe(self) -> str:
+        plan = self._plan
+        target = "none" if self._target is None else self._target.status.name
+        robots = len(plan.robot_ids) if plan is not None else 0
+        seq = plan.seq if plan is not None else "-"
+        return f"mode={self.core.mode} planned={robots} alive={len(self._presence.alive())} plan={seq} " \
+               f"target={target}"
+
+    def close(self) -> None:
+        """Withdraw the token first (robots see the coordinator go at once), then everything else."""
+        self._token.undeclare()
+        self._status.undeclare()
+        self._command_sub.close()
+        self._report_sub.close()
+        self._presence.close()
+        self._plan_pub.close()
+
+
+def main(cfg: CoordinatorConfig, record: str | Path | None = None, foxglove_port: int | None = None,
+         foxglove_host: str = "127.0.0.1") -> int:
+    """The process: signals, session, coordinator, recording and live view; returns the exit status."""
+    stop = threading.Event()
+    fleet_log = writer = server = None
+    if record is not None or foxglove_port is not None:
+        from fleet.recording import FleetLog  # the `fleet` extra; robots never need it
+        from fleet.recording import record as open_record
+
+        fleet_log = FleetLog()
+        if record is not None:
+            writer = open_record(fleet_log, record)
+            log.info("recording path=%s", record)
+        if foxglove_port is not None:
+            from fleet.foxglove_live import serve
+
+            server = serve(fleet_log, foxglove_port, foxglove_host)
+    notifier = SystemdNotifier.from_env()
+    coordinator: Coordinator | None = None
+
+    def on_signal(signum: int, _frame: object) -> None:
+        log.info("signal=%s: stopping", signal.Signals(signum).name)
+        stop.set()
+        if coordinator is not None:
+            coordinator.wake()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        with open_session(cfg.zenoh) as session:
+            coordinator = Coordinator(cfg, session, fleet_log, notifier)
+            try:
+                coordinator.run(stop)
+            finally:
+                coordinator.close()
+        log.info("coordinator stopped cycles=%d errors=%d malformed=%s", coordinator.cycles,
+                 coordinator.errors, coordinator.malformed or "{}")
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        if writer is not None:
+            writer.close()
+        if server is not None:
+            server.stop()
+        notifier.close()
+    return 0

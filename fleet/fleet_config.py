@@ -1,0 +1,107 @@
+"""The coordinator's configuration (fleet.toml): the fleet core as [core], the zenoh session as [zenoh].
+
+    fleet = "hall"
+    plan_rate = 5.0
+    [core]
+    mode = "potential"
+    [zenoh]
+    listen = ["tcp/0.0.0.0:7447"]
+
+Every key, with its unit and default, is in docs/configuration.md (generated from the fields below).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from fleet.core import FleetConfig
+from msgs import keys
+from msgs.config import from_mapping, param
+from msgs.errors import ConfigError
+from msgs.zenoh_session import ZenohSettings
+
+
+@dataclass(frozen=True, slots=True)
+class CoordinatorConfig:
+    fleet: str = param("default", "fleet name, the first level under sf/ of every key; robots, coordinator "
+                                  "and operator CLI must agree on it")
+    plan_rate: float = param(5.0, "formation plans per second", "Hz", lo=5.0, hi=10.0)
+    robot_lease: float = param(2.0, "a robot that goes away leaves the plan within this time: at once when "
+                                    "its liveliness token is withdrawn, and once its last report is this "
+                                    "old even while its token stays", "s", lo=0.2, hi=10.0)
+    forget_after: float = param(60.0, "a robot that left stays listed in status (as gone) for this long",
+                                "s", lo=0.0, hi=86400.0)
+    core: FleetConfig = param(FleetConfig(), "the formation planner (fleet.core)")
+    zenoh: ZenohSettings = param(ZenohSettings(), "the coordinator's zenoh session; robots connect to its "
+                                                  "listen endpoints")
+
+    def __post_init__(self) -> None:
+        try:
+            keys.check_token(self.fleet, "fleet")
+        except ValueError as exc:
+            raise ConfigError(f"fleet: {exc}") from exc
+        z = self.zenoh
+        if z.mode == "peer" and not (z.listen or z.connect or z.config_file):
+            raise ConfigError("zenoh.listen: the coordinator needs an endpoint robots can reach, e.g. "
+                              "listen = [\"tcp/0.0.0.0:7447\"] (or connect to a router in client mode)")
+        # The lease is a promise; each way a robot can vanish must be caught within it.
+        if self.zenoh.lease > self.robot_lease:
+            raise ConfigError(f"robot_lease: {self.robot_lease} s is shorter than zenoh.lease "
+                              f"{self.zenoh.lease} s, after which a silent robot's token is withdrawn")
+        if self.core.max_report_age > self.robot_lease:
+            raise ConfigError(f"robot_lease: {self.robot_lease} s is shorter than core.max_report_age "
+                              f"{self.core.max_report_age} s")
+
+    @property
+    def plan_period(self) -> float:
+        return 1.0 / self.plan_rate
+
+
+def load(path: str | Path | None = None, *, mode: str | None = None, fleet: str | None = None,
+         plan_rate: float | None = None, listen: Sequence[str] | None = None,
+         connect: Sequence[str] | None = None) -> CoordinatorConfig:
+    """The config from `path` (or the defaults), then the CLI's overrides (None: keep the file's value).
+
+    The overrides are merged into the TOML table before validation, so a bad flag is reported by the same
+    dotted key and allowed range as the same value in the file."""
+    data = _read(path) if path is not None else {}
+    for table, key, value in ((None, "fleet", fleet), (None, "plan_rate", plan_rate), ("core", "mode", mode),
+                              ("zenoh", "listen", listen), ("zenoh", "connect", connect)):
+        if value is None:
+            continue
+        target = data if table is None else data.setdefault(table, {})
+        if not isinstance(target, dict):
+            raise ConfigError(f"{table}: expected a table, got {type(target).__name__}")
+        target[key] = list(value) if isinstance(value, list | tuple) else value
+    return from_mapping(CoordinatorConfig, data)
+
+
+def _read(path: str | Path) -> dict:
+    path = Path(path)
+    try:
+        with path.open("rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError as exc:
+        raise ConfigError(f"config file not found: {path}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: invalid TOML: {exc}") from exc
+
+
+_ANY_HOST = {"0.0.0.0": "127.0.0.1", "[::]": "[::1]"}
+
+
+def operator_settings(cfg: CoordinatorConfig) -> ZenohSettings:
+    """How the operator CLI on the coordinator's machine reaches it: connect to its listen endpoints (an
+    any-address listener is reached on loopback), or through the same router in client mode. The CLI itself
+    listens nowhere; it links to the robots by gossip (docs/deploy.md)."""
+    if cfg.zenoh.mode == "client":
+        return ZenohSettings(mode="client", connect=cfg.zenoh.connect, config_file=cfg.zenoh.config_file)
+    endpoints = []
+    for endpoint in cfg.zenoh.listen:
+        proto, _, address = endpoint.partition("/")
+        host, sep, port = address.rpartition(":")
+        endpoints.append(f"{proto}/{_ANY_HOST.get(host, host)}{sep}{port}" if sep else endpoint)
+    return ZenohSettings(connect=tuple(endpoints) or cfg.zenoh.connect)
