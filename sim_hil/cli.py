@@ -111,6 +111,40 @@ def add_eval(sub) -> None:
     p.set_defaults(func=_eval)
 
 
+def _run(args: argparse.Namespace) -> int:
+    from sim_hil.sil.run import SilConfig, format_result, run_sil
+
+    cfg = SilConfig(scenario=args.scenario, robots=args.robots, seed=args.seed, out=Path(args.out),
+                    model="auto" if args.model is None else args.model, world_hz=args.world_hz,
+                    fleet_mode=args.mode, record_mcap=not args.no_record)
+
+    def progress(text: str) -> None:
+        print(f"[follow-sim run] {text}", file=sys.stderr, flush=True)
+
+    result = run_sil(cfg, args.duration, progress)
+    progress(format_result(result))
+    print(json.dumps(result))
+    return 0 if result["clean_exit"] else 1
+
+
+def add_run(sub) -> None:
+    p = sub.add_parser("run", help="the process-level SIL: real follow-onboard and follow-fleet processes "
+                                   "against emulated devices, the world in real time; metrics JSON last")
+    p.add_argument("--scenario", default="crowd", help="a shipped name or a path to a scenario .toml")
+    p.add_argument("--robots", type=int, default=None, help="override the scenario's robot count")
+    p.add_argument("--duration", type=float, default=30.0, help="measured run, wall seconds")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="out/sil", help="parent folder of the run folder")
+    p.add_argument("--model", default=None,
+                   help="ONNX policy for every robot; '' = dynamic-window planner (default: "
+                        "models/shipped/policy.onnx when it exists)")
+    p.add_argument("--mode", default="potential", choices=("potential", "fixed", "single"),
+                   help="the coordinator's formation mode")
+    p.add_argument("--world-hz", type=float, default=20.0, help="world steps per second (>= 10)")
+    p.add_argument("--no-record", action="store_true", help="no MCAP recording by the coordinator")
+    p.set_defaults(func=_run)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="follow-sim", description=__doc__.split("\n")[0])
     parser.add_argument("--log-level", default="INFO")
@@ -118,6 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_bench(sub)
     add_demo(sub)
     add_eval(sub)
+    add_run(sub)
     return parser
 
 

@@ -1,0 +1,131 @@
+"""Each robot's emulated hardware, fed from and into the world: an LD06 on a pty whose ranges come from the
+world's ray casting at the robot's current pose, and an ODrive pair behind an slcan pty whose commanded wheel
+speeds drive the world and whose encoder estimates are the world's encoder readings.
+
+The world is the one source of truth for motion: the pair does not integrate on its own (acceleration limit 0,
+so between two world steps its estimates advance at the last measured speed, as a real encoder would), and
+the world applies the robot's drive and acceleration limits to the commanded speeds.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim_hil.devices.ld06_emulator import Ld06Emulator
+from sim_hil.devices.odrive_emulator import CLOSED_LOOP, OdrivePair
+from sim_hil.devices.slcan_adapter import SlcanOdrive
+
+TWO_PI = 2.0 * math.pi
+SET_INPUT_VEL = 0x0D
+
+
+@dataclass(frozen=True, slots=True)
+class VelocityCommand:
+    """One Set_Input_Vel frame as the emulated bus saw it: monotonic time, node, turns/s."""
+
+    t: float
+    node_id: int
+    turns_per_s: float
+
+
+class WorldDrivenPair(OdrivePair):
+    """An OdrivePair whose wheel motion is set by the world, with every Set_Input_Vel logged with its time."""
+
+    def __init__(self, node_ids: tuple[int, int], firmware: str = "0.5") -> None:
+        super().__init__(node_ids, firmware, accel_limit=0.0)
+        self.commands: list[VelocityCommand] = []
+
+    def handle(self, can_id: int, data: bytes, remote: bool, now: float):
+        if not remote and can_id & 0x1F == SET_INPUT_VEL and len(data) >= 4:
+            vel = float(np.frombuffer(bytes(data[:4]), dtype="<f4")[0])
+            with self._lock:
+                self.commands.append(VelocityCommand(now, can_id >> 5, vel))
+        return super().handle(can_id, data, remote, now)
+
+    def commanded(self, node_id: int) -> float:
+        """The speed the axis drives toward, turns/s: its input velocity in closed-loop velocity control, else
+        0 (an idle axis gives no torque; the world brakes the robot at its deceleration limit)."""
+        with self._lock:
+            a = self.axes[node_id]
+            driving = a.state == CLOSED_LOOP and a.control_mode == 2
+            return a.input_vel if driving else 0.0
+
+    def set_measured(self, node_id: int, position: float, velocity: float) -> None:
+        """The world's encoder reading of this wheel, motor side (turns, turns/s)."""
+        with self._lock:
+            a = self.axes[node_id]
+            a.position, a.velocity = position, velocity
+
+    def commands_since(self, t: float) -> list[VelocityCommand]:
+        with self._lock:
+            return [c for c in self.commands if c.t >= t]
+
+
+@dataclass(frozen=True, slots=True)
+class WheelGeometry:
+    wheel_radius: float
+    track_width: float
+    left_node: int = 0
+    right_node: int = 1
+    left_sign: int = 1
+    right_sign: int = -1
+
+
+class ScanSource:
+    """The newest world scan of one robot (laser frame, the world's beam grid), read by the lidar emulator's
+    thread at the start of each revolution."""
+
+    def __init__(self, angle_min: float, angle_increment: float, beams: int) -> None:
+        self.angle_min = angle_min
+        self.angle_increment = angle_increment
+        self.beams = beams
+        self._lock = threading.Lock()
+        self._ranges = np.full(beams, np.inf)
+
+    def update(self, ranges: np.ndarray) -> None:
+        with self._lock:
+            self._ranges = np.asarray(ranges, dtype=np.float64).copy()
+
+    def ranges_at(self, angles: np.ndarray, _now: float) -> np.ndarray:
+        """The emulator's beam angles (REP-103, rad) -> the nearest world beam's range."""
+        k = np.rint((np.asarray(angles) - self.angle_min) / self.angle_increment).astype(np.int64) % self.beams
+        with self._lock:
+            return self._ranges[k]
+
+
+class RobotRig:
+    """One robot's devices: `lidar.path` and `can.path` are what its robot.toml names."""
+
+    def __init__(self, scans: ScanSource, wheels: WheelGeometry, link_dir: str) -> None:
+        """`link_dir`: this robot's own folder; the device links are `link_dir`/ld06 and `link_dir`/slcan."""
+        self.scans = scans
+        self.wheels = wheels
+        self.lidar = Ld06Emulator(scans.ranges_at, model="ld06", link_dir=link_dir)
+        self.pair = WorldDrivenPair((wheels.left_node, wheels.right_node))
+        self.can = SlcanOdrive(self.pair, link_dir=link_dir)
+
+    def start(self) -> None:
+        self.lidar.start()
+        self.can.start()
+
+    def stop(self) -> None:
+        self.lidar.stop()
+        self.can.stop()
+
+    def body_command(self) -> tuple[float, float]:
+        """The (v, w) the commanded wheel speeds make (motor side -> wheel forward by the mounting sign)."""
+        g = self.wheels
+        left = g.left_sign * self.pair.commanded(g.left_node) * TWO_PI
+        right = g.right_sign * self.pair.commanded(g.right_node) * TWO_PI
+        return 0.5 * g.wheel_radius * (left + right), g.wheel_radius * (right - left) / g.track_width
+
+    def measured(self, left_rad: float, right_rad: float, left_rad_s: float, right_rad_s: float) -> None:
+        """The world's encoders (wheel forward positive, rad, rad/s) into the pair (motor side, turns)."""
+        g = self.wheels
+        self.pair.set_measured(g.left_node, g.left_sign * left_rad / TWO_PI, g.left_sign * left_rad_s / TWO_PI)
+        self.pair.set_measured(g.right_node, g.right_sign * right_rad / TWO_PI,
+                               g.right_sign * right_rad_s / TWO_PI)

@@ -1,0 +1,374 @@
+"""`follow-sim run`: the whole fleet as real processes against emulated devices, the world in real time.
+
+    SilRun(SilConfig(...)) as sil:      # devices up, configs written, processes started, plan seen
+        sil.run_for(30.0, progress)     # the world steps in real time; trajectories recorded
+        result = sil.finish()           # processes stopped (SIGTERM), metrics, plot
+
+Each robot gets an LD06 on a pty and an ODrive pair behind an slcan pty (`sim_hil.sil.rig`), a robot.toml in
+the run folder (anchor = its spawn pose, target hint = the target's start) and a `follow-onboard run`
+process; one `follow-fleet run` process plans. zenoh runs on 127.0.0.1 on free ports: the coordinator and
+every robot listen, the robots connect to the coordinator, and this harness links to all of them (peers do not
+forward for one another) to read reports, plans and statuses. The world holds still until every robot has
+received a plan, so the measured run starts with the whole fleet up.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from msgs import keys
+from msgs.messages import FormationPlan, RobotReport
+from msgs.zenoh_session import QueryError, TypedSubscriber, ZenohSettings, open_session, query_json
+from sim_hil.metrics import episode_metrics
+from sim_hil.scenarios import Scenario, load_scenario
+from sim_hil.sil.rig import RobotRig, ScanSource, WheelGeometry
+from sim_hil.sil.supervisor import Supervisor
+from sim_hil.sil.toml_out import dumps
+from sim_hil.sil.world_runner import WorldRunner
+from sim_hil.world import World
+
+log = logging.getLogger(__name__)
+
+FLEET = "sil"
+SHIPPED_MODEL = Path(__file__).resolve().parents[2] / "models" / "shipped" / "policy.onnx"
+
+
+@dataclass(frozen=True)
+class SilConfig:
+    scenario: str = "crowd"  # a shipped name or a path to a scenario TOML
+    robots: int | None = None  # None: the scenario's count
+    seed: int = 0
+    out: Path = Path("out/sil")
+    model: str = "auto"  # "auto": the shipped policy if it exists, else the dynamic-window planner; "": DWA
+    world_hz: float = 20.0  # world steps per second (the scenario's dt is replaced by 1 / world_hz)
+    coordinator: bool = True
+    fleet_mode: str = "potential"
+    plan_rate: float = 5.0
+    record_mcap: bool = True
+    startup_timeout: float = 60.0  # s: every process up and every robot holding a plan
+    robot_overrides: dict[str, Any] = field(default_factory=dict)  # extra [core] keys for every robot
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def endpoint() -> str:
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+def resolve_model(model: str) -> str:
+    if model != "auto":
+        return model
+    return str(SHIPPED_MODEL) if SHIPPED_MODEL.exists() else ""
+
+
+def _fleet_supports_record() -> bool:
+    try:
+        out = subprocess.run([sys.executable, "-m", "fleet.cli", "run", "--help"], capture_output=True,
+                             text=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return "--record" in out.stdout
+
+
+class Wiretap:
+    """The harness's own view of the fleet over zenoh: every report and plan, with arrival times."""
+
+    def __init__(self, session) -> None:
+        self._lock = threading.Lock()
+        self.reports: dict[str, RobotReport] = {}
+        self.plans: list[tuple[float, FormationPlan]] = []  # (monotonic arrival, plan)
+        self._subs = [
+            TypedSubscriber(session, keys.all_reports(FLEET), RobotReport, self._on_report),
+            TypedSubscriber(session, keys.plan(FLEET), FormationPlan, self._on_plan),
+        ]
+
+    def _on_report(self, _key: str, report: RobotReport) -> None:
+        with self._lock:
+            self.reports[report.robot_id] = report
+
+    def _on_plan(self, _key: str, plan: FormationPlan) -> None:
+        with self._lock:
+            self.plans.append((time.monotonic(), plan))
+
+    def latest_plan(self) -> FormationPlan | None:
+        with self._lock:
+            return self.plans[-1][1] if self.plans else None
+
+    def plans_since(self, t: float) -> list[tuple[float, FormationPlan]]:
+        with self._lock:
+            return [(a, p) for a, p in self.plans if a >= t]
+
+    def report(self, robot_id: str) -> RobotReport | None:
+        with self._lock:
+            return self.reports.get(robot_id)
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.close()
+
+
+class SilRun:
+    def __init__(self, cfg: SilConfig) -> None:
+        self.cfg = cfg
+        sc = load_scenario(cfg.scenario)
+        self.scenario: Scenario = replace(sc, dt=1.0 / cfg.world_hz)
+        self.world = World(self.scenario, seed=cfg.seed, n_robots=cfg.robots)
+        self.ids = [f"r{i}" for i in range(self.world.n_robots)]
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        self.run_dir = Path(cfg.out).resolve() / f"{self.scenario.name}-{stamp}-s{cfg.seed}-{os.getpid()}"
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.model = resolve_model(cfg.model)
+        self.supervisor = Supervisor(self.run_dir)
+        self.rigs: list[RobotRig] = []
+        self.runner: WorldRunner | None = None
+        self.session = None
+        self.tap: Wiretap | None = None
+        self.coordinator_endpoint = endpoint()
+        self.robot_endpoints = {rid: endpoint() for rid in self.ids}
+        self.mcap: Path | None = None
+        self.started_at: float | None = None  # monotonic time the measured run began
+        self.final_status: dict[str, dict | None] = {}
+
+    # -- setup -------------------------------------------------------------------------------------------
+    def __enter__(self) -> SilRun:
+        try:
+            self.start()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    def start(self) -> None:
+        self._start_devices()
+        self.session = open_session(ZenohSettings(connect=(self.coordinator_endpoint,
+                                                           *self.robot_endpoints.values())))
+        self.tap = Wiretap(self.session)
+        if self.cfg.coordinator:
+            self.start_coordinator()
+        for i, rid in enumerate(self.ids):
+            self.start_robot(i, rid)
+        self.wait_ready(self.cfg.startup_timeout)
+
+    def _start_devices(self) -> None:
+        spec = self.world.robot_spec
+        lidar = spec.lidar
+        wheels = WheelGeometry(spec.wheel_radius, spec.track_width)
+        for rid in self.ids:
+            link_dir = self.run_dir / "devices" / rid
+            link_dir.mkdir(parents=True, exist_ok=True)
+            rig = RobotRig(ScanSource(lidar.angle_min, lidar.angle_increment, lidar.beams), wheels, str(link_dir))
+            self.rigs.append(rig)
+        self.runner = WorldRunner(self.world, self.rigs)  # publishes the first sensor readings
+        for rig in self.rigs:
+            rig.start()
+
+    def robot_config(self, i: int, rid: str) -> dict[str, Any]:
+        spec = self.world.robot_spec
+        m = spec.lidar.mount
+        rig = self.rigs[i]
+        core = {
+            "robot_id": rid,
+            "anchor": [float(x) for x in self.world.robot_poses[i]],
+            "target_hint": [float(x) for x in self.world.target_pose[:2]],
+            "lidar_mount": [m.x, m.y, m.theta],
+            "model_path": self.model,
+            "odometry": {"wheel_radius": spec.wheel_radius, "track_width": spec.track_width},
+            **self.cfg.robot_overrides,
+        }
+        return {
+            "fleet": FLEET,
+            "core": core,
+            "lidar": {"model": "ld06", "port": rig.lidar.path, "beams": spec.lidar.beams},
+            "motors": {"interface": "slcan", "channel": rig.can.path, "left_node_id": rig.wheels.left_node,
+                       "right_node_id": rig.wheels.right_node, "left_sign": rig.wheels.left_sign,
+                       "right_sign": rig.wheels.right_sign},
+            "zenoh": {"listen": [self.robot_endpoints[rid]], "connect": [self.coordinator_endpoint]},
+        }
+
+    def start_robot(self, i: int, rid: str) -> None:
+        path = self.run_dir / f"{rid}.toml"
+        path.write_text(f"# follow-sim run: robot {rid}, spawn pose = anchor\n" + dumps(self.robot_config(i, rid)))
+        self.supervisor.spawn(rid, [sys.executable, "-m", "onboard.cli", "run", "--config", str(path)])
+
+    def start_coordinator(self) -> None:
+        path = self.run_dir / "fleet.toml"
+        path.write_text("# follow-sim run: the coordinator\n" + dumps({
+            "fleet": FLEET, "plan_rate": self.cfg.plan_rate, "core": {"mode": self.cfg.fleet_mode},
+            "zenoh": {"listen": [self.coordinator_endpoint]}}))
+        argv = [sys.executable, "-m", "fleet.cli", "run", "--config", str(path)]
+        if self.cfg.record_mcap and _fleet_supports_record():
+            self.mcap = self.run_dir / "coordinator.mcap"
+            argv += ["--record", str(self.mcap)]
+        self.supervisor.spawn("coordinator", argv)
+
+    def status(self, rid: str, timeout: float = 1.0) -> dict | None:
+        try:
+            return query_json(self.session, keys.robot_status(FLEET, rid), timeout=timeout)
+        except QueryError:
+            return None
+
+    def wait_ready(self, timeout: float) -> None:
+        """Until every robot has received a plan (with a coordinator) or reports (without one)."""
+        deadline = time.monotonic() + timeout
+        waiting = set(self.ids)
+        while waiting and time.monotonic() < deadline:
+            for name, child in self.supervisor.children.items():
+                if not child.alive:
+                    raise RuntimeError(f"{name} exited with {child.proc.returncode} during startup:\n"
+                                       f"{self.supervisor.tail(name)}")
+            for rid in sorted(waiting):
+                st = self.status(rid, timeout=0.5)
+                if st and st.get("cycles", 0) > 0 and (not self.cfg.coordinator or st.get("plans_received")):
+                    waiting.discard(rid)
+            time.sleep(0.1)
+        if waiting:
+            raise RuntimeError(f"not ready within {timeout:.0f} s: {sorted(waiting)}; logs in {self.run_dir}")
+        log.info("sil event=ready robots=%s", ",".join(self.ids))
+
+    # -- the run -----------------------------------------------------------------------------------------
+    def begin(self) -> None:
+        """Start the world clock and the recording."""
+        assert self.runner is not None
+        self.started_at = time.monotonic()
+        self.runner.start_recording()
+        self.runner.start()
+
+    def run_for(self, duration: float, progress=None) -> None:
+        """Let the world run `duration` s of wall (and world) time; `progress(text)` about once a second."""
+        if self.started_at is None:
+            self.begin()
+        end = time.monotonic() + duration
+        while time.monotonic() < end:
+            time.sleep(min(1.0, max(0.0, end - time.monotonic())))
+            for name, child in self.supervisor.children.items():
+                if not child.alive and child.returncode is None:
+                    log.error("sil event=process_died name=%s code=%s\n%s", name, child.proc.returncode,
+                              self.supervisor.tail(name))
+                    child.returncode = child.proc.returncode
+            if progress is not None:
+                progress(self.progress_line())
+
+    def progress_line(self) -> str:
+        w = self.world
+        with self.runner.lock:
+            t = w.time
+            poses = w.robot_poses
+            target = w.target_pose[:2].copy()
+        parts = [f"t={t:5.1f}s"]
+        for i, rid in enumerate(self.ids):
+            rep = self.tap.report(rid)
+            mode = rep.mode.name if rep is not None else "-"
+            d = float(np.hypot(*(poses[i, :2] - target)))
+            parts.append(f"{rid}:{mode}@{d:.1f}m")
+        parts.append(f"contact_steps={self.runner.contact_steps} late_steps={self.runner.late_steps}")
+        return " ".join(parts)
+
+    def finish(self) -> dict[str, Any]:
+        """Stop the world, read the robots' final statuses, stop every process, compute the metrics."""
+        assert self.runner is not None
+        self.runner.stop()
+        self.final_status = {rid: self.status(rid) for rid in self.ids}
+        processes = self.stop_processes()
+        rec = self.runner.recorder.record()
+        sc = self.scenario
+        m = episode_metrics(rec, self.world.static_map, self.world.robot_spec, "follow", sc.success.catch_distance,
+                            sc.success.max_lost_time)
+        from sim_hil.plot import plot_episode
+
+        png = plot_episode(self.run_dir / "trajectories.png", self.world.static_map, rec,
+                           f"follow-sim run {sc.name}, {len(self.ids)} robots, seed {self.cfg.seed}: following "
+                           f"score {m['following_score']:.1f} %", self.world.robot_spec.radius,
+                           self.world.target_radius, sc.bounds)
+        plan_received = {rid: bool(st and st.get("plans_received")) for rid, st in self.final_status.items()}
+        return {
+            "following_score": m["following_score"],
+            "avg_obstacle_distance_m": m["average_distance"],
+            "collisions": m["collisions"]["total"],
+            "collision_kinds": m["collisions"],
+            "success": m["success"],
+            "plan_received": plan_received,
+            "plans_received": {rid: (st or {}).get("plans_received", 0) for rid, st in self.final_status.items()},
+            "following_score_per_robot": m["following_score_per_robot"],
+            "average_distance_per_robot": m["average_distance_per_robot"],
+            "processes": processes,
+            "clean_exit": all(p["returncode"] == 0 and not p["killed"] for p in processes.values()),
+            "duration_s": float(rec.times[-1] - rec.times[0]) if len(rec.times) > 1 else 0.0,
+            "world_steps": self.runner.steps,
+            "late_steps": self.runner.late_steps,
+            "max_lateness_s": round(self.runner.max_lateness, 4),
+            "scenario": sc.name,
+            "robots": len(self.ids),
+            "seed": self.cfg.seed,
+            "planner": "policy" if self.model else "dwa",
+            "run_dir": str(self.run_dir),
+            "plot": str(png),
+            "mcap": str(self.mcap) if self.mcap is not None and self.mcap.exists() else None,
+        }
+
+    def stop_processes(self) -> dict[str, dict[str, Any]]:
+        out = {}
+        for name in list(self.supervisor.children):
+            c = self.supervisor.stop(name)
+            out[name] = {"returncode": c.returncode, "stop_s": None if c.stop_s is None else round(c.stop_s, 3),
+                         "killed": c.killed}
+        return out
+
+    def close(self) -> None:
+        """Everything down, whatever happened: processes, zenoh, world, devices. Safe to call twice."""
+        self.supervisor.close()
+        if self.tap is not None:
+            self.tap.close()
+            self.tap = None
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+        if self.runner is not None:
+            self.runner.stop()
+        for rig in self.rigs:
+            rig.stop()
+        self.rigs = []
+
+
+def run_sil(cfg: SilConfig, duration: float, progress=None) -> dict[str, Any]:
+    """The `follow-sim run` command: start, run `duration` s, finish; SIGTERM/SIGINT stop it cleanly."""
+
+    def on_signal(signum: int, _frame: object) -> None:
+        raise SystemExit(128 + signum)
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        with SilRun(cfg) as sil:
+            if progress is not None:
+                progress(f"ready: {len(sil.ids)} robots, run folder {sil.run_dir}")
+            sil.run_for(duration, progress)
+            return sil.finish()
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def format_result(result: dict[str, Any]) -> str:
+    """A short human summary for stderr (the JSON line is for machines)."""
+    return (f"following score {result['following_score']:.1f} %, average obstacle distance "
+            f"{result['avg_obstacle_distance_m']:.2f} m, collisions {result['collisions']}, plans "
+            f"{result['plans_received']}, clean exit {result['clean_exit']}, late world steps "
+            f"{result['late_steps']}/{result['world_steps']}")

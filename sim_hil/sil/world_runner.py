@@ -1,0 +1,83 @@
+"""The world in real time: a thread steps `World` every `world.dt` of wall time, taking each robot's body
+command from its emulated motor controllers and handing back its encoder readings and lidar ranges.
+
+If a step is late (a loaded machine), the next one is not hurried: the world keeps its own time and the
+runner counts the overruns, so a slow host shows as `late_steps`, never as a faster world.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+
+import numpy as np
+
+from sim_hil.sil.rig import RobotRig
+from sim_hil.world import World
+from sim_hil.world.recording import Recorder
+
+log = logging.getLogger(__name__)
+
+
+class WorldRunner:
+    def __init__(self, world: World, rigs: list[RobotRig]) -> None:
+        if len(rigs) != world.n_robots:
+            raise ValueError(f"{len(rigs)} rigs for {world.n_robots} robots")
+        self.world = world
+        self.rigs = rigs
+        self.recorder = Recorder()
+        self.lock = threading.Lock()  # held while stepping; hold it to read the world consistently
+        self.late_steps = 0
+        self.max_lateness = 0.0
+        self.steps = 0
+        self.contact_steps = 0  # recorded steps in which some robot touched something
+        self._stop = threading.Event()
+        self._recording = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="world", daemon=True)
+        self._publish_sensors()
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def start_recording(self) -> None:
+        """Record from the next step on (the metrics cover the run from here)."""
+        self._recording.set()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=5.0)
+
+    def _publish_sensors(self) -> None:
+        w = self.world
+        ranges = w.scan_ranges()
+        for i, rig in enumerate(self.rigs):
+            rig.scans.update(ranges[i])
+            ws = w.wheel_state(i)
+            rig.measured(ws.left_position, ws.right_position, ws.left_velocity, ws.right_velocity)
+
+    def step(self) -> None:
+        """One world step now (the thread's body; tests may call it directly)."""
+        commands = np.array([rig.body_command() for rig in self.rigs])
+        with self.lock:
+            info = self.world.step(commands)
+            if self._recording.is_set():
+                self.recorder.add(self.world, info)
+                self.contact_steps += bool(info.kinds.any())
+            self._publish_sensors()
+        self.steps += 1
+
+    def _run(self) -> None:
+        dt = self.world.dt
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            self.step()
+            next_t += dt
+            lag = time.monotonic() - next_t
+            if lag > 0.0:
+                self.late_steps += 1
+                self.max_lateness = max(self.max_lateness, lag)
+                next_t = time.monotonic()  # do not hurry to catch up: the world keeps its own pace
+            else:
+                self._stop.wait(-lag)
