@@ -109,6 +109,8 @@ def _command(args: argparse.Namespace) -> int:
                 expect = set()
         reached = send_command(session, fleet, FleetCommand(time.time(), kind, robot, float(x), float(y)),
                                sorted(expect), wait=args.wait)
+    if robot:
+        reached &= {robot}
     missing = sorted(expect - reached)
     where = f"robot {robot}" if robot else "all robots"
     print(f"{kind.name} sent to {where}: reached {', '.join(sorted(reached)) or 'none'}"
