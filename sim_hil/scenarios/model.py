@@ -58,7 +58,8 @@ class PedestrianSpec:
 
 @dataclass(frozen=True, slots=True)
 class ScriptedRobot:
-    """A robot that is not under test: drives its waypoints in straight lines at constant speed, blind."""
+    """A robot that is not under test: drives its waypoints in straight lines at `speed`, yielding to the
+    target, pedestrians and other scripted robots (sim_hil.world.movers), not to the robots under test."""
 
     start: tuple[float, float]
     waypoints: tuple[tuple[float, float], ...]

@@ -5,9 +5,11 @@ Each world b draws from three generators spawned from SeedSequence(seed) -> chil
 therefore never changes how the world moves, and the same seed gives the same episode bit for bit.
 
 Every step: clamp the commands to the drive and acceleration limits, drive exact arcs, move the scripted
-robots, move the pedestrians and the target (social force), then test every robot against static geometry,
-pedestrians, other robots (controlled and scripted) and the target. A robot that collides is put back where it
-started the step with zero velocity, so bodies never pass through each other, and is reported for that step.
+robots (yielding to the target, pedestrians and each other: `movers`), move the pedestrians and the target
+(social force, kept out of scripted robots), then test every robot under test against static geometry,
+pedestrians, other robots (under test and scripted) and the target. A robot under test that collides is put
+back where it started the step with zero velocity and is reported for that step; its collisions are measured,
+never prevented. The target, pedestrians and scripted robots never overlap one another.
 
 Arrays are padded so that worlds with different scenarios share one shape: absent pedestrians, pillars and
 scripted robots have radius 0; absent segments lie far away (FAR) and are skipped by count in the lidar.
@@ -25,6 +27,7 @@ from msgs.messages import WheelState
 from sim_hil.world.crowd import SocialForceParams, social_force_step
 from sim_hil.world.geometry import StaticMap, segment_hits_circles, segments_cross
 from sim_hil.world.kinematics import integrate_arc, limit_velocity, wheel_speeds
+from sim_hil.world.movers import MoverParams, mover_step
 from sim_hil.world.raycast import scan_batch
 from sim_hil.world.specs import RobotSpec
 
@@ -65,6 +68,7 @@ class BatchWorld:
         n_robots: int | None = None,
         robot_spec: RobotSpec | None = None,
         crowd: SocialForceParams | None = None,
+        movers: MoverParams | None = None,
     ):
         if not scenarios:
             raise ValueError("BatchWorld needs at least one scenario")
@@ -75,6 +79,7 @@ class BatchWorld:
         self.n_worlds = len(scenarios)
         self.n_robots = int(n_robots or len(scenarios[0].robots))
         self.crowd = crowd or SocialForceParams()
+        self.movers = movers or MoverParams()
         children = np.random.SeedSequence(seed).spawn(self.n_worlds)
         self._rng_dyn, self._rng_lidar, self._rng_enc = [], [], []
         for child in children:
@@ -199,6 +204,7 @@ class BatchWorld:
         placed = [np.array([t.start.x, t.start.y, t.radius])] + [
             np.array([*p[:2], self.robot_spec.radius]) for p in spawns
         ]
+        placed += [np.array([*s.start, s.radius]) for s in sc.scripted_robots]
         for k in range(ped.count):
             region = ped.spawn_regions[k % len(ped.spawn_regions)]
             pos = _free_point(rng, region, ped.radius, m, placed)
@@ -221,13 +227,19 @@ class BatchWorld:
         movers = [(s.start, s.waypoints, s.speed, s.delay, s.radius) for s in sc.scripted_robots]
         rm = sc.random_movers
         for _ in range(rm.count):
-            a = rng.uniform(-math.pi, math.pi)
-            start = (rm.center[0] + rm.radius * math.cos(a), rm.center[1] + rm.radius * math.sin(a))
+            # A start clear of everybody placed so far (best effort, like the pedestrians' spawns).
+            for _ in range(SPAWN_TRIES):
+                a = rng.uniform(-math.pi, math.pi)
+                start = (rm.center[0] + rm.radius * math.cos(a), rm.center[1] + rm.radius * math.sin(a))
+                if _clear(m, np.array(start), rm.body_radius, placed):
+                    break
+            placed.append(np.array([*start, rm.body_radius]))
             through = np.array(rm.center) + rng.uniform(-rm.spread, rm.spread, 2)
-            end = tuple(np.array(start) + 2.0 * (through - np.array(start)))
-            movers.append(
-                (start, (tuple(through), end), rng.uniform(*rm.speed), rng.uniform(*rm.delay), rm.body_radius)
-            )
+            # Straight through `through` to the far side, but not out of the scene through its walls.
+            inside = sc.bounds.shrunk(rm.body_radius + 0.2)
+            end = np.array(start) + 2.0 * (through - np.array(start))
+            end = (min(max(end[0], inside.xmin), inside.xmax), min(max(end[1], inside.ymin), inside.ymax))
+            movers.append((start, (end,), rng.uniform(*rm.speed), rng.uniform(*rm.delay), rm.body_radius))
         for j, (start, waypoints, speed, delay, radius) in enumerate(movers):
             self.mover_pos[b, j] = start
             self.mover_route[b, j, : len(waypoints)] = waypoints
@@ -274,29 +286,38 @@ class BatchWorld:
         self.wheel_velocities = turned / self.dt + enc.noise_std * noise
 
     def _step_movers(self) -> None:
-        dt = self.dt
+        if not self.mover_radius.shape[1]:
+            return
         waiting = self.mover_delay > 0
-        self.mover_delay = np.maximum(self.mover_delay - dt, 0.0)
+        self.mover_delay = np.maximum(self.mover_delay - self.dt, 0.0)
         done = self.mover_route_index >= self.mover_route_len
         idx = np.minimum(self.mover_route_index, self.mover_route.shape[2] - 1)
         goal = np.take_along_axis(self.mover_route, idx[..., None, None], axis=2)[:, :, 0, :]
-        to_goal = goal - self.mover_pos
-        dist = np.linalg.norm(to_goal, axis=-1)
-        step = np.minimum(self.mover_speed * dt, dist)
         moving = ~waiting & ~done & (self.mover_radius > 0)
-        direction = to_goal / np.maximum(dist, 1e-12)[..., None]
-        delta = np.where(moving[..., None], direction * step[..., None], 0.0)
-        self.mover_pos = self.mover_pos + delta
-        self.mover_vel = delta / dt
-        self.mover_route_index = self.mover_route_index + (moving & (dist - step < 1e-9))
+        people = np.concatenate([self.agent_pos, self.agent_radius[..., None]], -1)
+        pos, reached = mover_step(
+            self.mover_pos,
+            self.mover_radius,
+            goal,
+            self.mover_speed,
+            moving,
+            people,
+            lambda xy: batch_static_distance(xy, self.segments, self.pillars),
+            self.dt,
+            self.movers,
+        )
+        self.mover_vel = (pos - self.mover_pos) / self.dt
+        self.mover_pos = pos
+        self.mover_route_index = self.mover_route_index + reached
 
     def _step_crowd(self, robot_poses: np.ndarray) -> None:
+        movers = np.concatenate([self.mover_pos, self.mover_radius[..., None]], -1)
         bodies = np.concatenate(
             [
                 np.concatenate(
                     [robot_poses[..., :2], np.full(robot_poses.shape[:2] + (1,), self.robot_spec.radius)], -1
                 ),
-                np.concatenate([self.mover_pos, self.mover_radius[..., None]], -1),
+                movers,
             ],
             axis=1,
         )
@@ -311,6 +332,7 @@ class BatchWorld:
             bodies,
             self.dt,
             self.crowd,
+            solid=movers,
         )
         self.agent_pos, self.agent_vel = pos, vel
         speed = np.linalg.norm(vel[:, 0], axis=-1)

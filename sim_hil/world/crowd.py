@@ -5,11 +5,13 @@ Why not RVO2 through `pyrvo`: it steps one world at a time through a Python loop
 world steps B worlds at once; this model is a handful of (B, A, *) numpy operations per step. Social force
 alone lets bodies touch under pressure, so each step ends with a projection that separates overlapping agents
 and pushes agents out of walls: pedestrians and the target never interpenetrate each other or static geometry.
-Robots are repulsors the agents see (like people see a robot) but are not projected against, so a robot that
-drives into a person is reported as colliding.
+Robots are repulsors the agents see (like people see a robot). Scripted robots are also solid in the
+projection (they yield and never drive into anybody, so an agent that ends a step inside one walked into it);
+the robots under test are not projected against, so one that drives into a person is reported as colliding.
 
-Shapes: B worlds, A agents, S segments, pillars (B, C, 3) and bodies (B, K, 3) as cx, cy, r, all padded; a
-padded agent, pillar or body has radius 0 and is ignored; a padded segment lies far away.
+Shapes: B worlds, A agents, S segments, pillars (B, C, 3), bodies (B, K, 3) and solid bodies (B, J, 3) as
+cx, cy, r, all padded; a padded agent, pillar or body has radius 0 and is ignored; a padded segment lies far
+away.
 """
 
 from __future__ import annotations
@@ -72,8 +74,10 @@ def social_force_step(
     bodies: np.ndarray,
     dt: float,
     p: SocialForceParams = SocialForceParams(),
+    solid: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One step: (B, A, 2) positions and velocities -> new positions and velocities. Speeds stay <= v_pref."""
+    """One step: (B, A, 2) positions and velocities -> new positions and velocities. Speeds stay <= v_pref.
+    `bodies` repel the agents; `solid` bodies (a subset of them) also keep the agents out, like pillars."""
     active = radius > 0
     px, py = pos[..., 0], pos[..., 1]
     vx, vy = vel[..., 0], vel[..., 1]
@@ -120,6 +124,8 @@ def social_force_step(
     new_speed = np.sqrt(nvx * nvx + nvy * nvy)
     scale = np.where(active, np.minimum(1.0, v_pref / np.maximum(new_speed, 1e-9)), 0.0)
     nvx, nvy = nvx * scale, nvy * scale
+    if solid is not None and solid.shape[1]:
+        pillars = np.concatenate([pillars, solid], axis=1)
     nx, ny = _project(
         px + nvx * dt, py + nvy * dt, radius, active, segments, pillars, p.projection_iterations
     )
@@ -129,8 +135,9 @@ def social_force_step(
 
 
 def _project(px, py, radius, active, segments, pillars, iterations):
-    """Separate overlapping agents (a few Jacobi sweeps, half the overlap each), then push agents out of walls
-    and static pillars (robots excluded). Walls last: an agent never ends inside static geometry."""
+    """Separate overlapping agents (a few Jacobi sweeps, half the overlap each), then push agents out of
+    pillars (static ones and solid bodies; the robots under test excluded) and walls. Walls last: an agent
+    never ends inside static geometry."""
     pair = active[:, :, None] & active[:, None, :] & ~np.eye(px.shape[1], dtype=bool)[None]
     reach = radius[:, :, None] + radius[:, None, :]
     for _ in range(iterations):

@@ -1,12 +1,14 @@
 """The world as a whole: collisions at the right step, determinism, sensors, crowd safety."""
 
 import math
+import tomllib
 
 import numpy as np
 import pytest
 
 from msgs.geometry import Pose2D
 from sim_hil.scenarios import load_scenario, parse_scenario
+from sim_hil.scenarios.loader import SHIPPED
 from sim_hil.world import KINDS, BatchWorld, EncoderSpec, LidarSpec, RobotSpec, World
 
 QUIET_LIDAR = LidarSpec(noise_std=0.0, dropout_prob=0.0)
@@ -225,3 +227,91 @@ def test_extra_robots_spawn_clear_of_walls_target_and_each_other():
 def test_kinds_order_is_the_documented_one():
     assert KINDS == ("obstacle", "pedestrian", "robot", "target")
     assert isinstance(EXACT.lidar.mount, Pose2D)
+
+
+def with_crowd(name, count):
+    """A shipped scene with `count` pedestrians walking all over its hall as well."""
+    data = tomllib.loads((SHIPPED / f"{name}.toml").read_text())
+    x0, y0, x1, y1 = data["bounds"]
+    data["pedestrians"] = {"count": count, "spawn_regions": [[x0 + 1, y0 + 0.5, x1 - 1, y1 - 0.5]]}
+    return parse_scenario(data, name)
+
+
+@pytest.mark.parametrize("name", ["crossing", "passing", "random"])
+def test_target_pedestrians_and_scripted_robots_never_overlap(name):
+    w = World(with_crowd(name, 10), seed=4, n_robots=1)
+    start = w.scripted_robot_positions
+    travelled = np.zeros(len(start))
+    for _ in range(int(round(w.scenario.duration / w.dt))):
+        before = w.scripted_robot_positions
+        w.step(np.zeros((1, 2)))
+        movers, mover_r = w.batch.scripted_robots(0)
+        travelled += np.linalg.norm(movers - before, axis=1)
+        pos = np.vstack([w.pedestrian_positions, w.target_pose[None, :2], movers])
+        rad = np.concatenate([w.pedestrian_radius, [w.target_radius], mover_r])
+        gap = np.linalg.norm(pos[:, None] - pos[None], axis=-1) - rad[:, None] - rad[None]
+        assert np.all(gap + np.eye(len(pos)) * 1e9 >= -1e-6)
+        assert np.all(w.static_distance(pos) >= rad - 1e-6)
+    assert np.all(travelled > 5.0)  # they yield, but they get on with their routes
+
+
+def test_scripted_robot_goes_around_a_standing_target_keeping_clear():
+    sc = scene(
+        shapes=[],
+        target={"start": [0.0, 0.0, 0.0], "speed": 0.0},
+        scripted_robots=[{"start": [-3.0, 0.0], "waypoints": [[3.0, 0.0]], "speed": 0.5}],
+    )
+    w = World(sc, seed=0, robot_spec=EXACT)
+    gaps = []
+    for _ in range(300):
+        w.step([[0.0, 0.0]])
+        gaps.append(np.hypot(*(w.scripted_robot_positions[0] - w.target_pose[:2])) - 0.2 - 0.25)
+    assert min(gaps) >= 0.25 - 1e-9  # MoverParams.clearance: a cautious operator keeps a person's distance
+    np.testing.assert_allclose(w.scripted_robot_positions[0], [3.0, 0.0], atol=1e-9)
+
+
+def test_scripted_robots_meeting_head_on_keep_right_and_both_arrive():
+    sc = scene(
+        shapes=[],
+        scripted_robots=[
+            {"start": [-4.0, 0.0], "waypoints": [[4.0, 0.0]], "speed": 0.5},
+            {"start": [4.0, 0.0], "waypoints": [[-4.0, 0.0]], "speed": 0.5},
+        ],
+    )
+    w = World(sc, seed=0, robot_spec=EXACT)
+    ys = []
+    for _ in range(300):
+        w.step([[0.0, 0.0]])
+        m = w.scripted_robot_positions
+        assert np.hypot(*(m[0] - m[1])) > 0.4  # never touch
+        ys.append(m[:, 1])
+    ys = np.array(ys)
+    assert ys[:, 0].min() < -0.05 and ys[:, 0].max() <= 1e-9  # heading +x, its right is -y
+    assert ys[:, 1].max() > 0.05 and ys[:, 1].min() >= -1e-9  # heading -x, its right is +y
+    np.testing.assert_allclose(w.scripted_robot_positions, [[4.0, 0.0], [-4.0, 0.0]], atol=1e-9)
+
+
+def test_scripted_robot_waits_for_a_pedestrian_crossing_its_path_and_drives_on():
+    # The pedestrian walks from (0, -3) to (0, 3) at 1 m/s across the mover's straight line y = 0.
+    peds = {
+        "count": 1,
+        "spawn_regions": [[-0.01, -3.01, 0.01, -2.99]],
+        "goal_regions": [[-0.01, 2.99, 0.01, 3.01]],
+        "speed": [1.0, 1.0],
+    }
+    sc = scene(
+        shapes=[],
+        pedestrians=peds,
+        scripted_robots=[{"start": [-1.6, 0.0], "waypoints": [[4.0, 0.0]], "speed": 0.5}],
+    )
+    w = World(sc, seed=0, robot_spec=EXACT)
+    speeds, gaps = [], []
+    for _ in range(150):
+        before = w.scripted_robot_positions[0]
+        w.step([[0.0, 0.0]])
+        m = w.scripted_robot_positions[0]
+        speeds.append(np.hypot(*(m - before)) / w.dt)
+        gaps.append(np.hypot(*(m - w.pedestrian_positions[0])) - 0.2 - 0.25)
+    assert min(speeds) < 0.25  # it slowed down for the pedestrian
+    assert min(gaps) > 0.0
+    assert w.scripted_robot_positions[0, 0] > 3.0
