@@ -3,7 +3,7 @@
     follow-fleet run --config fleet.toml [--mode potential|fixed|single] [--record FILE.mcap] [--foxglove]
     follow-fleet status [--watch]            (--connect tcp/HOST:PORT or --config fleet.toml)
     follow-fleet estop [--robot ID] | release [--robot ID] | target --at X Y
-    follow-fleet bench
+    follow-fleet bench | config-docs [--update docs/configuration.md]
 """
 
 from __future__ import annotations
@@ -29,6 +29,17 @@ def _run(args: argparse.Namespace) -> int:
                             listen=args.listen, connect=args.connect)
     port = args.foxglove_port if args.foxglove else None
     return daemon.main(cfg, record=args.record, foxglove_port=port, foxglove_host=args.foxglove_host)
+
+
+def _config_docs(args: argparse.Namespace) -> int:
+    from fleet import config_docs
+
+    if args.update:
+        changed = config_docs.update(args.update)
+        print(f"{args.update}: {'updated' if changed else 'already current'}")
+    else:
+        print(config_docs.generated())
+    return 0
 
 
 def _operator_session(args: argparse.Namespace):
@@ -170,6 +181,10 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--wait", type=float, default=3.0,
                        help="seconds to wait for every expected robot to be linked before sending")
         p.set_defaults(func=_command)
+
+    docs = sub.add_parser("config-docs", help="docs/configuration.md key tables from the config classes")
+    docs.add_argument("--update", metavar="FILE.md", help="rewrite the generated part of this page")
+    docs.set_defaults(func=_config_docs)
     return parser
 
 
