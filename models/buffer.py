@@ -1,8 +1,8 @@
 """One replay buffer for all robots (the paper's D_env), in numpy, with the 0/1 map stacks bit-packed.
 
 A map stack of 3 x 40 x 40 cells is 4800 float32s; packed it is 600 bytes, so a million transitions fit in
-about 1.3 GB. Each transition also carries `demo` (1 when the action came from the classical planner), which the
-behaviour-cloning term of the actor loss uses (`models.td3`).
+about 1.3 GB. Each transition also carries `demo` (1 when the action came from the classical planner), which
+the behaviour-cloning term of the actor loss uses (`models.td3`).
 """
 
 from __future__ import annotations
@@ -61,7 +61,8 @@ class ReplayBuffer:
         i = self.rng.integers(0, self.size, batch_size)
         return {"maps": self._unpack(self.maps[i]), "goals": self.goals[i], "velocity": self.velocity[i],
                 "next_maps": self._unpack(self.next_maps[i]), "next_goals": self.next_goals[i],
-                "next_velocity": self.next_velocity[i], "actions": self.actions[i], "rewards": self.rewards[i],
+                "next_velocity": self.next_velocity[i], "actions": self.actions[i],
+                "rewards": self.rewards[i],
                 "terminated": self.terminated[i], "demo": self.demo[i]}
 
     FIELDS = ("maps", "next_maps", "goals", "next_goals", "velocity", "next_velocity", "actions", "rewards",

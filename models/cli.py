@@ -69,7 +69,8 @@ def _export(args) -> int:
     meta = {"training_commit": git_commit(), "seed": ck["config"]["seed"], "env_steps": ck["env_steps"],
             "train_steps": ck["t"], "train_wall_s": round(ck["wall_s"], 1), "evaluation": evaluation}
     out = export_onnx(actor, spec, args.out, meta)
-    print(json.dumps({"out": str(out), "bytes": out.stat().st_size, **{k: meta[k] for k in ("seed", "env_steps")}}))
+    print(json.dumps({"out": str(out), "bytes": out.stat().st_size, "seed": meta["seed"],
+                      "env_steps": meta["env_steps"]}))
     return 0
 
 

@@ -1,30 +1,31 @@
 """The multi-agent training environment (paper, III-B and IV-A) on the batch world, as a gymnasium VectorEnv.
 
 B worlds with R robots each; every robot is one sub-environment (num_envs = B * R), all driven by one shared
-policy. Each robot follows its own moving goal: a point that starts 1-3 m away and moves in one of a fixed set of
-directions (`goal_directions`, evenly spaced) at a random speed up to 0.4 m/s (the paper: 'the targets move in a
-fixed set of directions at a random velocity'); it turns to another direction of the set before it would leave
-the room or enter an obstacle. The static obstacles are random in number, size and shape
-(`sim_hil.scenarios.random_scenario`); the dynamic obstacles are the other learning robots, the world's walking
-target, optional pedestrians and optional blind scripted robots crossing the room (`random_movers`, like the
-`random` evaluation scene). Observations come from `sim_hil.local_eval.BatchSensing`: the onboard odometry, map
-stack and `build_observation` on the simulated lidar and noisy encoders.
+policy. Each robot follows its own moving goal: a point that starts 1-3 m away and moves in one of a fixed set
+of directions (`goal_directions`, evenly spaced) at a random speed up to 0.4 m/s (the paper: 'the targets move
+in a fixed set of directions at a random velocity'); it turns to another direction of the set before it would
+leave the room or enter an obstacle. The static obstacles are random in number, size and shape
+(`sim_hil.scenarios.random_scenario`); the dynamic obstacles are the other learning robots, the world's
+walking target, optional pedestrians and optional blind scripted robots crossing the room (`random_movers`,
+like the `random` evaluation scene). Observations come from `sim_hil.local_eval.BatchSensing`: the onboard
+odometry, map stack and `build_observation` on the simulated lidar and noisy encoders.
 
 Reward, R = R_a + R_c (paper, III-A), with d_t = ||p^t - p_g^t|| (ground truth):
     R_a = r_arrive                      if d_t <= arrive_distance            (terminates)
           r_lost                        if d_t >= lost_distance              (terminates)
           w1 (d_{t-1} - d_t)            otherwise
     R_c = r_collision                   if the robot collided this step      (terminates)
-          w2 (1 - c / (r + r'))         if c <= r + r'   (c: distance from the robot centre to the nearest return
-                                                          of its own scan; r the safety radius, r' the margin)
+          w2 (1 - c / (r + r'))         if c <= r + r'   (c: from the robot centre to the nearest return of
+                                                          its own scan; r: the safety radius, r': the margin)
           0                             otherwise
-The paper writes the progress term as w1 (d_t - d_{t-1}) and says approaching is rewarded; we write it with the
-sign that rewards approaching and keep w1 > 0. w2 < 0 makes the proximity term a penalty.
+The paper writes the progress term as w1 (d_t - d_{t-1}) and says approaching is rewarded; we write it with
+the sign that rewards approaching and keep w1 > 0. w2 < 0 makes the proximity term a penalty.
 
 Episodes: a robot's episode ends on collision, arrival or loss (terminated: no bootstrapping) or after
 `max_episode_steps` (truncated: the learner bootstraps from the final observation). The robot then gets a new
-goal at once and goes on from where it is (after a collision: from a free random pose, with fresh odometry) (autoreset in gymnasium's SAME_STEP mode: the returned observation is
-the new episode's first; the final one is in `infos["final_obs"]`, valid where `infos["_final_obs"]`). A world
+goal at once and goes on from where it is; after a collision, from a free random pose with fresh odometry.
+Autoreset is gymnasium's SAME_STEP mode: the returned observation is the new episode's first; the final one
+is in `infos["final_obs"]`, valid where `infos["_final_obs"]`. A world
 is rebuilt with a new random scene every `world_steps` steps; its robots' episodes are truncated there.
 """
 
@@ -189,9 +190,9 @@ class FollowEnv(gym.vector.VectorEnv):
         self.goal = np.where(blocked[..., None], self.goal, nxt)
 
     def _respawn(self, b: int, i: int) -> None:
-        """Put a robot that collided at a free random pose of its world (Fan et al. 2018 reset robots this way),
-        so that two robots in contact do not collide again on every step. BatchWorld has no call to place a
-        robot, so this writes its pose and velocity arrays, before the step's scans are read."""
+        """Put a robot that collided at a free random pose of its world (Fan et al. 2018 reset robots this
+        way), so that two robots in contact do not collide again on every step. BatchWorld has no call to
+        place a robot, so this writes its pose and velocity arrays, before the step's scans are read."""
         w, c, rng = self.world, self.cfg, self.rng
         half = 0.5 * c.room - 0.6
         others = np.concatenate([np.delete(w.robot_poses[b, :, :2], i, axis=0), w.pedestrians(b)[0],
@@ -229,7 +230,8 @@ class FollowEnv(gym.vector.VectorEnv):
 
     def step(self, actions: np.ndarray):
         c = self.cfg
-        command = action_to_command(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 2), self.spec)
+        actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 2)
+        command = action_to_command(actions, self.spec)
         info = self.world.step(command.reshape(self.B, self.R, 2))
         self._move_goals()
         d_now = np.linalg.norm(self.world.robot_poses[..., :2] - self.goal, axis=-1)

@@ -1,12 +1,12 @@
-"""Actor and critic of the paper (Figs. 3 and 4): a 3D-CNN over the stacked obstacle maps, an LSTM over the goal
-history, the own velocity, all concatenated and encoded by fully connected layers.
+"""Actor and critic of the paper (Figs. 3 and 4): a 3D-CNN over the stacked obstacle maps, an LSTM over the
+goal history, the own velocity, all concatenated and encoded by fully connected layers.
 
 Small on purpose: one TD3 update runs the encoder five times (actor, two critics, their targets) and the whole
 training has to fit on two CPU cores. The first convolution spans all K frames (the 3D part: it sees how an
 obstacle moved between scans); the later ones work on the spatial planes it produced.
 
-Inputs are the ONNX contract of `onboard.policy`: maps (B, 1, K, H, W), goals (B, L, 2), velocity (B, 2), all in
-[0, 1]. The actor's "action" is tanh in [-1, 1]; `command` applies the action scale and bias, registered as
+Inputs are the ONNX contract of `onboard.policy`: maps (B, 1, K, H, W), goals (B, L, 2), velocity (B, 2), all
+in [0, 1]. The actor's "action" is tanh in [-1, 1]; `command` applies the action scale and bias, registered as
 buffers so they travel into the exported model (second output "command": (v, w) in m/s and rad/s).
 """
 
@@ -64,7 +64,8 @@ class Actor(nn.Module):
         cfg = cfg or NetworkConfig()
         self.encoder = StateEncoder(spec, cfg)
         self.head = nn.Sequential(nn.Linear(self.encoder.features, cfg.hidden), nn.ReLU(),
-                                  nn.Linear(cfg.hidden, cfg.hidden), nn.ReLU(), nn.Linear(cfg.hidden, 2), nn.Tanh())
+                                  nn.Linear(cfg.hidden, cfg.hidden), nn.ReLU(),
+                                  nn.Linear(cfg.hidden, 2), nn.Tanh())
         low = torch.tensor([spec.v_min, spec.w_min], dtype=torch.float32)
         high = torch.tensor([spec.v_max, spec.w_max], dtype=torch.float32)
         self.register_buffer("action_scale", (high - low) / 2.0)
@@ -92,7 +93,7 @@ class ExportedActor(nn.Module):
 
 
 class Critic(nn.Module):
-    """Q(s, a) with its own encoder; the action enters the joint FC layers (in [-1, 1], as the actor gives it)."""
+    """Q(s, a) with its own encoder; the action (in [-1, 1], as the actor gives it) joins at the FC layers."""
 
     def __init__(self, spec: ObservationSpec, cfg: NetworkConfig | None = None) -> None:
         super().__init__()

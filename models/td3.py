@@ -5,11 +5,11 @@ Read top to bottom, as in CleanRL's td3_continuous_action.py:
   2. demonstrations (a speed-up): the classical planner drives every robot for `demo_steps`, flagged `demo`;
   3. warm start (a speed-up): `bc_updates` supervised actor steps on the demonstrations, then `critic_warmup`
      critic-only TD3 steps so the critic knows the warm-started actor before the actor follows it;
-  4. learning (the N epochs x R steps): every robot acts from the shared actor plus Gaussian noise, all of them
-     fill one buffer, and each vector step runs `updates_per_step` (P) TD3 updates: twin critics, target policy
-     smoothing, actor and target updates every `policy_frequency` critic updates. The actor loss carries a
-     behaviour-cloning term on the demonstration samples only (TD3+BC, Fujimoto & Gu 2021); as the buffer fills
-     with the policy's own data that term fades by itself.
+  4. learning (the N epochs x R steps): every robot acts from the shared actor plus Gaussian noise, all of
+     them fill one buffer, and each vector step runs `updates_per_step` (P) TD3 updates: twin critics, target
+     policy smoothing, actor and target updates every `policy_frequency` critic updates. The actor loss
+     carries a behaviour-cloning term on the demonstration samples only (TD3+BC, Fujimoto & Gu 2021); as the
+     buffer fills with the policy's own data that term fades by itself.
 A run lives in runs/<name>__seed<seed>__<time>/: config.toml, metrics.csv, curves.png, checkpoint.pt,
 buffer.npz. `resume` reloads networks, optimisers, buffer and counters; the environment restarts with fresh
 episodes seeded from (seed, step).
@@ -77,8 +77,7 @@ def load_config(path: str | Path) -> TrainConfig:
 
 
 def to_tensors(obs: dict[str, np.ndarray]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    return (torch.as_tensor(obs["maps"], dtype=torch.float32), torch.as_tensor(obs["goals"], dtype=torch.float32),
-            torch.as_tensor(obs["velocity"], dtype=torch.float32))
+    return tuple(torch.as_tensor(obs[k], dtype=torch.float32) for k in ("maps", "goals", "velocity"))
 
 
 class TorchPlanner:
@@ -95,6 +94,8 @@ class TorchPlanner:
 class Agent:
     """Actor, twin critics, their targets and optimisers: the whole learner state."""
 
+    PARTS = ("actor", "qf1", "qf2", "actor_target", "qf1_target", "qf2_target", "actor_opt", "q_opt")
+
     def __init__(self, cfg: TrainConfig, spec: ObservationSpec) -> None:
         torch.manual_seed(cfg.seed)
         self.actor = Actor(spec, cfg.network)
@@ -106,8 +107,7 @@ class Agent:
         self.n_updates = 0
 
     def state_dict(self) -> dict:
-        return {k: getattr(self, k).state_dict() for k in ("actor", "qf1", "qf2", "actor_target", "qf1_target",
-                                                           "qf2_target", "actor_opt", "q_opt")}
+        return {k: getattr(self, k).state_dict() for k in self.PARTS}
 
     def load_state_dict(self, state: dict) -> None:
         for k, v in state.items():
@@ -120,9 +120,10 @@ def soft_update(net: torch.nn.Module, target: torch.nn.Module, tau: float) -> No
             tp.mul_(1.0 - tau).add_(tau * p)
 
 
-def td3_update(agent: Agent, batch: dict[str, np.ndarray], cfg: TrainConfig, critic_only: bool = False) -> dict:
-    """One TD3 step: critic regression to the clipped double-Q target; every `policy_frequency` steps the actor
-    and the targets. Returns the losses (actor ones only when it updated)."""
+def td3_update(agent: Agent, batch: dict[str, np.ndarray], cfg: TrainConfig,
+               critic_only: bool = False) -> dict:
+    """One TD3 step: critic regression to the clipped double-Q target; every `policy_frequency` steps the
+    actor and the targets. Returns the losses (actor ones only when it updated)."""
     t = {k: torch.as_tensor(v) for k, v in batch.items()}
     s = (t["maps"], t["goals"], t["velocity"])
     s2 = (t["next_maps"], t["next_goals"], t["next_velocity"])
@@ -137,12 +138,13 @@ def td3_update(agent: Agent, batch: dict[str, np.ndarray], cfg: TrainConfig, cri
     (qf1_loss + qf2_loss).backward()
     agent.q_opt.step()
     agent.n_updates += 1
-    out = {"losses/qf1": qf1_loss.item(), "losses/qf2": qf2_loss.item(), "losses/qf1_value": q1_pred.mean().item()}
+    out = {"losses/qf1": qf1_loss.item(), "losses/qf2": qf2_loss.item(),
+           "losses/qf1_value": q1_pred.mean().item()}
     if agent.n_updates % cfg.policy_frequency == 0:
         if not critic_only:
             pi = agent.actor(*s)
             q = agent.qf1(*s, pi)
-            # TD3+BC: the Q term normalised by its scale, so bc_weight means the same whatever the reward scale
+            # TD3+BC: the Q term normalised by its scale: bc_weight means the same whatever the reward scale
             q_term = -q.mean() / q.abs().mean().detach().clamp_min(1e-6)
             bc = (t["demo"] * ((pi - t["actions"]) ** 2).sum(dim=1)).mean()
             actor_loss = q_term + cfg.bc_weight * bc
@@ -220,7 +222,8 @@ def load_run(run_dir: Path) -> tuple[Run, dict]:
 
 METRIC_KEYS = ("step", "env_steps", "wall_s", "phase", "charts/episode_return", "charts/arrive_rate",
                "charts/collision_rate", "charts/lost_rate", "charts/episodes", "losses/qf1", "losses/qf2",
-               "losses/qf1_value", "losses/actor", "losses/bc", "eval/passing", "eval/crossing", "eval/random")
+               "losses/qf1_value", "losses/actor", "losses/bc",
+               "eval/passing", "eval/crossing", "eval/random")
 
 
 def _append_metrics(path: Path, row: dict) -> None:

@@ -1,17 +1,18 @@
 """The local-planner evaluation (the paper's Table II) and the robot-side sensing it shares with training.
 
-`BatchSensing` is what each simulated robot computes from its own sensors, for every robot of a `BatchWorld` at
-once, with the onboard code: encoder odometry (`onboard.odometry`), each scan's beams taken into the odom frame
-(`onboard.perception.beams_to_odom`), the K-scan map stack (`stack_grids`), the goal history in the current
-base_link frame, and the observation (`onboard.observation.build_observation`). The trainer (`models.env`) and
-this evaluation both use it, so a policy is scored on exactly the numbers it was trained on.
+`BatchSensing` is what each simulated robot computes from its own sensors, for every robot of a `BatchWorld`
+at once, with the onboard code: encoder odometry (`onboard.odometry`), each scan's beams taken into the odom
+frame (`onboard.perception.beams_to_odom`), the K-scan map stack (`stack_grids`), the goal history in the
+current base_link frame, and the observation (`onboard.observation.build_observation`). The trainer
+(`models.env`) and this evaluation both use it, so a policy is scored on exactly the numbers it was trained
+on.
 
 `evaluate_local` runs the scenes `passing`, `crossing` and `random`: one robot catches a forward-moving target
-while scripted robots come head-on, across, or from random directions. An episode succeeds when the robot comes
-within the scene's `catch_distance` of the target before the scene's duration ends, without any collision. The
-robot's goal each step is the target's true position (what the fleet would send), in its odom frame. No safety
-governor: this scores the planner alone. The planner is any object with `act(views) -> (N, 2) (v, w)`; this
-module never imports `models` (DESIGN.md: sim_hil does not depend on the trainer).
+while scripted robots come head-on, across, or from random directions. An episode succeeds when the robot
+comes within the scene's `catch_distance` of the target before the scene's duration ends, without any
+collision. The robot's goal each step is the target's true position, measured relative to the robot as its
+tracker would. No safety governor: this scores the planner alone. The planner is any object with `act(views)
+-> (N, 2) (v, w)`; this module never imports `models` (DESIGN.md: sim_hil does not depend on the trainer).
 """
 
 from __future__ import annotations
@@ -71,7 +72,8 @@ class BatchSensing:
         self.B, self.R = n_worlds, n_robots
         lidar = robot_spec.lidar
         self.mount = lidar.mount
-        self.odom_cfg = OdometryConfig(wheel_radius=robot_spec.wheel_radius, track_width=robot_spec.track_width)
+        self.odom_cfg = OdometryConfig(wheel_radius=robot_spec.wheel_radius,
+                                       track_width=robot_spec.track_width)
         self.odometry = [[DiffDriveOdometry(self.odom_cfg) for _ in range(n_robots)] for _ in range(n_worlds)]
         self.anchors = np.zeros((n_worlds, n_robots, 3))
         self.pose = np.zeros((n_worlds, n_robots, 3))  # odom frame
@@ -102,11 +104,12 @@ class BatchSensing:
         self._fresh[b, i] = True
 
     def restart_goal(self, b: int, i: int) -> None:
-        """Robot i of world b gets a new goal: its history restarts, filled with it at the next `push_goals`."""
+        """Robot i of world b gets a new goal: its history restarts, filled at the next `push_goals`."""
         self.goals[b, i] = np.nan
 
     def sense(self, world: BatchWorld, worlds=None) -> None:
-        """Read encoders and lidar of every robot after a world step, or of the `worlds` (indices) just reset."""
+        """Read encoders and lidar of every robot after a world step, or of the `worlds` (indices) just
+        reset."""
         lidar = self.robot_spec.lidar
         ranges = world.scan_ranges()
         states = world.wheel_states()
@@ -117,8 +120,8 @@ class BatchSensing:
                 if odom is not None:
                     self.pose[b, i] = (odom.pose.x, odom.pose.y, odom.pose.theta)
                     self.velocity[b, i] = (odom.v, odom.w)
-                scan = LaserScan(float(world.time[b]), lidar.angle_min, lidar.angle_increment, lidar.range_min,
-                                 lidar.range_max, ranges[b, i])
+                scan = LaserScan(float(world.time[b]), lidar.angle_min, lidar.angle_increment,
+                                 lidar.range_min, lidar.range_max, ranges[b, i])
                 beams = beams_to_odom(scan, self.mount, self.pose[b, i])
                 if self._fresh[b, i]:  # onboard.perception.MapStack: the first scan fills the missing frames
                     self.scans[b, i] = beams
@@ -131,17 +134,18 @@ class BatchSensing:
                 self._fresh[b, i] = False
 
     def world_to_odom(self, xy_world: np.ndarray, true_poses: np.ndarray) -> np.ndarray:
-        """(B, R, 2) world points -> each robot's odom frame, measured relative to the robot's true pose (as its
-        target tracker measures the target) and placed through its odometry pose."""
+        """(B, R, 2) world points -> each robot's odom frame: measured relative to the robot's true pose (as
+        its target tracker measures the target) and placed through its odometry pose."""
         rel = to_body(np.asarray(xy_world, dtype=np.float64)[:, :, None, :], true_poses)[:, :, 0, :]
         c, s = np.cos(self.pose[..., 2]), np.sin(self.pose[..., 2])
         return np.stack([self.pose[..., 0] + c * rel[..., 0] - s * rel[..., 1],
                          self.pose[..., 1] + s * rel[..., 0] + c * rel[..., 1]], axis=-1)
 
-    def push_goals(self, goals_world: np.ndarray, true_poses: np.ndarray, only: np.ndarray | None = None) -> None:
+    def push_goals(self, goals_world: np.ndarray, true_poses: np.ndarray,
+                   only: np.ndarray | None = None) -> None:
         """This step's goals (B, R, 2, world frame) into the histories (a fresh history is filled with them);
-        `true_poses` (B, R, 3): the robots' poses in the world. `only` (B, R) bool: fill just the fresh histories
-        of these robots, leaving the others as they are (a new goal within the same step)."""
+        `true_poses` (B, R, 3): the robots' poses in the world. `only` (B, R) bool: fill just the fresh
+        histories of these robots, leaving the others as they are (a new goal within the same step)."""
         g = self.world_to_odom(goals_world, true_poses)
         restart = np.isnan(self.goals[..., -1, 0])
         if only is None:

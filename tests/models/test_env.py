@@ -1,4 +1,5 @@
-"""The training environment: the paper's reward terms, terminations vs truncation, autoreset, the interface."""
+"""The training environment: the paper's reward terms, terminations vs truncation, autoreset, the
+interface."""
 
 import numpy as np
 import pytest
@@ -66,7 +67,7 @@ def test_a_standing_robot_is_truncated_at_the_time_limit_not_terminated():
         assert truncated.all() == (k == 4)
     assert infos["_final_obs"].all()
     assert (infos["episode_steps"] == 5).all()
-    # the new episodes start with a new goal: the returned observation's goal history differs from the final one
+    # the new episodes start with a new goal: the returned goal history differs from the final one
     assert not np.allclose(obs["goals"], infos["final_obs"]["goals"])
     assert env.observation_space.contains({k: v.astype(np.float32) for k, v in obs.items()})
 

@@ -46,7 +46,8 @@ hidden = 16
 def test_train_checkpoint_resume_export_end_to_end(tmp_path, capsys):
     config = tmp_path / "tiny.toml"
     config.write_text(TINY)
-    assert main(["train", "--config", str(config), "--runs", str(tmp_path / "runs"), "--total-steps", "100"]) == 0
+    runs = str(tmp_path / "runs")
+    assert main(["train", "--config", str(config), "--runs", runs, "--total-steps", "100"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     run = tmp_path / "runs" / out["run"].split("/")[-1]
     assert out["steps"] == 100 and (run / "checkpoint.pt").exists() and (run / "curves.png").exists()
@@ -78,7 +79,8 @@ def test_buffer_round_trips_maps_bit_exactly_and_survives_save_load(tmp_path):
 
     def obs(n):
         return {"maps": (rng.random((n, 1, 3, 40, 40)) < 0.1).astype(np.float32),
-                "goals": rng.random((n, 8, 2)).astype(np.float32), "velocity": rng.random((n, 2)).astype(np.float32)}
+                "goals": rng.random((n, 8, 2)).astype(np.float32),
+                "velocity": rng.random((n, 2)).astype(np.float32)}
 
     o, o2 = obs(4), obs(4)
     buf.add(o, np.ones((4, 2)), np.arange(4.0), o2, np.array([0, 1, 0, 1]), demo=True)
@@ -99,23 +101,25 @@ def test_td3_target_bootstraps_on_truncation_but_not_on_termination():
     agent = Agent(cfg, ObservationSpec())
     rng = np.random.default_rng(0)
     n = 8
-    batch = {"maps": np.zeros((n, 1, 3, 40, 40), np.float32), "next_maps": np.zeros((n, 1, 3, 40, 40), np.float32),
-             "goals": rng.random((n, 8, 2)).astype(np.float32), "next_goals": rng.random((n, 8, 2)).astype(np.float32),
-             "velocity": np.zeros((n, 2), np.float32), "next_velocity": np.zeros((n, 2), np.float32),
-             "actions": np.zeros((n, 2), np.float32), "rewards": np.zeros(n, np.float32),
-             "terminated": np.array([1, 0] * 4, np.float32), "demo": np.zeros(n, np.float32)}
+    maps = np.zeros((n, 1, 3, 40, 40), np.float32)
+    batch = {"maps": maps, "next_maps": maps, "goals": rng.random((n, 8, 2)).astype(np.float32),
+             "next_goals": rng.random((n, 8, 2)).astype(np.float32), "velocity": np.zeros((n, 2), np.float32),
+             "next_velocity": np.zeros((n, 2), np.float32), "actions": np.zeros((n, 2), np.float32),
+             "rewards": np.zeros(n, np.float32), "terminated": np.array([1, 0] * 4, np.float32),
+             "demo": np.zeros(n, np.float32)}
     # make the target critics' value large and positive: a bootstrapped target is then far from 0
     for q in (agent.qf1_target, agent.qf2_target):
         torch.nn.init.constant_(q.head[-1].bias, 50.0)
     losses = td3_update(agent, batch, cfg)
+
+    def t(*keys):
+        return tuple(torch.as_tensor(batch[k]) for k in keys)
+
     with torch.no_grad():
-        pred = agent.qf1(*(torch.as_tensor(batch[k]) for k in ("maps", "goals", "velocity")),
-                         torch.as_tensor(batch["actions"]))
-        a2 = agent.actor_target(*(torch.as_tensor(batch[k]) for k in ("next_maps", "next_goals", "next_velocity")))
-        q2 = torch.min(agent.qf1_target(*(torch.as_tensor(batch[k]) for k in ("next_maps", "next_goals",
-                                                                             "next_velocity")), a2),
-                       agent.qf2_target(*(torch.as_tensor(batch[k]) for k in ("next_maps", "next_goals",
-                                                                             "next_velocity")), a2))
+        pred = agent.qf1(*t("maps", "goals", "velocity"), torch.as_tensor(batch["actions"]))
+        s2 = t("next_maps", "next_goals", "next_velocity")
+        a2 = agent.actor_target(*s2)
+        q2 = torch.min(agent.qf1_target(*s2, a2), agent.qf2_target(*s2, a2))
     y = (1.0 - torch.as_tensor(batch["terminated"])) * cfg.gamma * q2
     assert y[1] > 40 and y[0] == 0  # truncated rows bootstrap, terminated rows do not
     assert losses["losses/qf1"] == pytest.approx(torch.mean((pred - y) ** 2).item(), rel=1e-6)
