@@ -43,6 +43,7 @@ from onboard.sd_notify import SystemdNotifier, WatchdogGate
 log = logging.getLogger(__name__)
 
 FAULT_REASON = "fault:motors"
+FAULT_CHARS = 200  # msgs.wire caps a string at 255 bytes; a driver message may name a long device path
 
 
 class ScanReader:
@@ -116,8 +117,12 @@ class Inbox:
 class OnboardDaemon:
     """open() -> run(stop) -> close(). `clock` is UNIX time (stamps cross processes, DESIGN.md 3)."""
 
-    def __init__(self, cfg: RobotConfig, notifier: SystemdNotifier | None = None,
-                 clock: Callable[[], float] = time.time) -> None:
+    def __init__(
+        self,
+        cfg: RobotConfig,
+        notifier: SystemdNotifier | None = None,
+        clock: Callable[[], float] = time.time,
+    ) -> None:
         self.cfg = cfg
         self.clock = clock
         self.notifier = notifier or SystemdNotifier.from_env()
@@ -158,8 +163,10 @@ class OnboardDaemon:
         self._closers.append(token.undeclare)
         self._report_pub = TypedPublisher(self.session, keys.report(fleet, self.robot_id))
         self._closers.append(self._report_pub.close)
-        for sub in (TypedSubscriber(self.session, keys.plan(fleet), FormationPlan, self.inbox.on_plan),
-                    TypedSubscriber(self.session, keys.command(fleet), FleetCommand, self.inbox.on_command)):
+        for sub in (
+            TypedSubscriber(self.session, keys.plan(fleet), FormationPlan, self.inbox.on_plan),
+            TypedSubscriber(self.session, keys.command(fleet), FleetCommand, self.inbox.on_command),
+        ):
             self._closers.append(sub.close)
         queryable = serve_json(self.session, keys.robot_status(fleet, self.robot_id), self.status)
         self._closers.append(queryable.undeclare)
@@ -171,9 +178,16 @@ class OnboardDaemon:
             self.motors.rearm()
         self.reader.start()
         self._closers.append(self.reader.stop)
-        log.info("onboard event=ready robot_id=%s fleet=%s lidar=%s motors=%s:%s armed=%s planner=%s",
-                 self.robot_id, fleet, cfg.lidar.model, cfg.motors.interface, cfg.motors.channel,
-                 self.motors.armed, "policy" if self.core.policy is not None else "dwa")
+        log.info(
+            "onboard event=ready robot_id=%s fleet=%s lidar=%s motors=%s:%s armed=%s planner=%s",
+            self.robot_id,
+            fleet,
+            cfg.lidar.model,
+            cfg.motors.interface,
+            cfg.motors.channel,
+            self.motors.armed,
+            "policy" if self.core.policy is not None else "dwa",
+        )
         self.notifier.ready(status=f"{RobotMode.IDLE.name}: devices and session up")
 
     def _stop_motors(self) -> None:
@@ -265,7 +279,7 @@ class OnboardDaemon:
         found = tuple(self.motors.faults)
         if self.lidar.status == "disconnected":
             found += (f"lidar: {self.lidar.last_error or 'disconnected'}",)
-        return found
+        return tuple(f[:FAULT_CHARS] for f in found)
 
     def cycle(self, scan: LaserScan | None, plan: FormationPlan | None) -> StepOutput:
         """One core cycle: step, wheels, report, watchdog, status."""
@@ -300,8 +314,13 @@ class OnboardDaemon:
     def _inputs_fresh(self, now: float) -> bool:
         s = self.cfg.core.safety
         scan, odom = self.core.scan_stamp, self.core.odom_stamp
-        return (scan is not None and odom is not None and math.isfinite(odom)
-                and now - scan <= s.scan_timeout and now - odom <= s.odom_timeout)
+        return (
+            scan is not None
+            and odom is not None
+            and math.isfinite(odom)
+            and now - scan <= s.scan_timeout
+            and now - odom <= s.odom_timeout
+        )
 
     def _publish_status(self, report: RobotReport, out: StepOutput, now: float, healthy: bool) -> None:
         def age(stamp: float | None) -> float | None:
@@ -319,8 +338,9 @@ class OnboardDaemon:
             "v": report.v,
             "w": report.w,
             "command": {"v": out.v, "w": out.w, "left": out.left, "right": out.right},
-            "target": None if report.target is None else {
-                "status": report.target.status.name, "x": report.target.x, "y": report.target.y},
+            "target": None
+            if report.target is None
+            else {"status": report.target.status.name, "x": report.target.x, "y": report.target.y},
             "plans_received": self.plans_received,
             "plan_seq": self.last_plan_seq,
             "plan_age": age(self.last_plan_stamp),
@@ -357,8 +377,12 @@ def run_daemon(cfg: RobotConfig) -> int:
     finally:
         t0 = time.monotonic()
         daemon.close()
-        log.info("onboard event=stopped robot_id=%s close_s=%.3f cycles=%d", daemon.robot_id,
-                 time.monotonic() - t0, daemon.cycles)
+        log.info(
+            "onboard event=stopped robot_id=%s close_s=%.3f cycles=%d",
+            daemon.robot_id,
+            time.monotonic() - t0,
+            daemon.cycles,
+        )
         for s, handler in previous.items():
             signal.signal(s, handler)
     return 0

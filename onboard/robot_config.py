@@ -24,20 +24,41 @@ from onboard.drivers.config import LidarDriverConfig, MotorDriverConfig
 class RobotConfig:
     fleet: str = param("default", "fleet name: every key lives under sf/<fleet>/")
     cycle_timeout: float = param(
-        0.15, "without a new scan for this long the loop runs a cycle anyway, so the governor sees the scan "
-        "go stale, stops the wheels and the report still goes out", "s", lo=0.02, hi=2.0)
+        0.15,
+        "without a new scan for this long the loop runs a cycle anyway, so the governor sees the scan "
+        "go stale, stops the wheels and the report still goes out",
+        "s",
+        lo=0.02,
+        hi=2.0,
+    )
     poll_period: float = param(
-        0.01, "longest sleep of the loop between two looks at the motors, commands and the scan slot", "s",
-        lo=0.001, hi=0.1)
+        0.01,
+        "longest sleep of the loop between two looks at the motors, commands and the scan slot",
+        "s",
+        lo=0.001,
+        hi=0.1,
+    )
     lidar_read_timeout: float = param(
-        0.1, "longest single read_scan call of the lidar thread (bounds how fast it notices a stop)", "s",
-        lo=0.01, hi=1.0)
+        0.1,
+        "longest single read_scan call of the lidar thread (bounds how fast it notices a stop)",
+        "s",
+        lo=0.01,
+        hi=1.0,
+    )
     max_plan_age: float = param(
-        1.0, "a formation plan older than this on arrival (clock skew, a replay) is dropped", "s",
-        lo=0.01, hi=60.0)
+        1.0,
+        "a formation plan older than this on arrival (clock skew, a replay) is dropped",
+        "s",
+        lo=0.01,
+        hi=60.0,
+    )
     max_command_age: float = param(
-        2.0, "a RELEASE or DESIGNATE command older than this on arrival is dropped; an ESTOP always acts",
-        "s", lo=0.01, hi=600.0)
+        2.0,
+        "a RELEASE or DESIGNATE command older than this on arrival is dropped; an ESTOP always acts",
+        "s",
+        lo=0.01,
+        hi=600.0,
+    )
     arm_at_start: bool = param(True, "enter closed loop once the devices are open; off: wait for a RELEASE")
     core: OnboardConfig = param(OnboardConfig(), "the onboard core")
     lidar: LidarDriverConfig = param(LidarDriverConfig(), "the lidar driver")

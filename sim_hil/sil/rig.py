@@ -92,7 +92,10 @@ class ScanSource:
 
     def ranges_at(self, angles: np.ndarray, _now: float) -> np.ndarray:
         """The emulator's beam angles (REP-103, rad) -> the nearest world beam's range."""
-        k = np.rint((np.asarray(angles) - self.angle_min) / self.angle_increment).astype(np.int64) % self.beams
+        k = (
+            np.rint((np.asarray(angles) - self.angle_min) / self.angle_increment).astype(np.int64)
+            % self.beams
+        )
         with self._lock:
             return self._ranges[k]
 
@@ -126,6 +129,9 @@ class RobotRig:
     def measured(self, left_rad: float, right_rad: float, left_rad_s: float, right_rad_s: float) -> None:
         """The world's encoders (wheel forward positive, rad, rad/s) into the pair (motor side, turns)."""
         g = self.wheels
-        self.pair.set_measured(g.left_node, g.left_sign * left_rad / TWO_PI, g.left_sign * left_rad_s / TWO_PI)
-        self.pair.set_measured(g.right_node, g.right_sign * right_rad / TWO_PI,
-                               g.right_sign * right_rad_s / TWO_PI)
+        self.pair.set_measured(
+            g.left_node, g.left_sign * left_rad / TWO_PI, g.left_sign * left_rad_s / TWO_PI
+        )
+        self.pair.set_measured(
+            g.right_node, g.right_sign * right_rad / TWO_PI, g.right_sign * right_rad_s / TWO_PI
+        )

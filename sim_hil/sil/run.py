@@ -79,8 +79,9 @@ def resolve_model(model: str) -> str:
 
 def _fleet_supports_record() -> bool:
     try:
-        out = subprocess.run([sys.executable, "-m", "fleet.cli", "run", "--help"], capture_output=True,
-                             text=True, timeout=30)
+        out = subprocess.run(
+            [sys.executable, "-m", "fleet.cli", "run", "--help"], capture_output=True, text=True, timeout=30
+        )
     except (OSError, subprocess.TimeoutExpired):
         return False
     return "--record" in out.stdout
@@ -159,8 +160,9 @@ class SilRun:
 
     def start(self) -> None:
         self._start_devices()
-        self.session = open_session(ZenohSettings(connect=(self.coordinator_endpoint,
-                                                           *self.robot_endpoints.values())))
+        self.session = open_session(
+            ZenohSettings(connect=(self.coordinator_endpoint, *self.robot_endpoints.values()))
+        )
         self.tap = Wiretap(self.session)
         if self.cfg.coordinator:
             self.start_coordinator()
@@ -175,7 +177,9 @@ class SilRun:
         for rid in self.ids:
             link_dir = self.run_dir / "devices" / rid
             link_dir.mkdir(parents=True, exist_ok=True)
-            rig = RobotRig(ScanSource(lidar.angle_min, lidar.angle_increment, lidar.beams), wheels, str(link_dir))
+            rig = RobotRig(
+                ScanSource(lidar.angle_min, lidar.angle_increment, lidar.beams), wheels, str(link_dir)
+            )
             self.rigs.append(rig)
         self.runner = WorldRunner(self.world, self.rigs)  # publishes the first sensor readings
         for rig in self.rigs:
@@ -198,22 +202,37 @@ class SilRun:
             "fleet": FLEET,
             "core": core,
             "lidar": {"model": "ld06", "port": rig.lidar.path, "beams": spec.lidar.beams},
-            "motors": {"interface": "slcan", "channel": rig.can.path, "left_node_id": rig.wheels.left_node,
-                       "right_node_id": rig.wheels.right_node, "left_sign": rig.wheels.left_sign,
-                       "right_sign": rig.wheels.right_sign},
+            "motors": {
+                "interface": "slcan",
+                "channel": rig.can.path,
+                "left_node_id": rig.wheels.left_node,
+                "right_node_id": rig.wheels.right_node,
+                "left_sign": rig.wheels.left_sign,
+                "right_sign": rig.wheels.right_sign,
+            },
             "zenoh": {"listen": [self.robot_endpoints[rid]], "connect": [self.coordinator_endpoint]},
         }
 
     def start_robot(self, i: int, rid: str) -> None:
         path = self.run_dir / f"{rid}.toml"
-        path.write_text(f"# follow-sim run: robot {rid}, spawn pose = anchor\n" + dumps(self.robot_config(i, rid)))
+        path.write_text(
+            f"# follow-sim run: robot {rid}, spawn pose = anchor\n" + dumps(self.robot_config(i, rid))
+        )
         self.supervisor.spawn(rid, [sys.executable, "-m", "onboard.cli", "run", "--config", str(path)])
 
     def start_coordinator(self) -> None:
         path = self.run_dir / "fleet.toml"
-        path.write_text("# follow-sim run: the coordinator\n" + dumps({
-            "fleet": FLEET, "plan_rate": self.cfg.plan_rate, "core": {"mode": self.cfg.fleet_mode},
-            "zenoh": {"listen": [self.coordinator_endpoint]}}))
+        path.write_text(
+            "# follow-sim run: the coordinator\n"
+            + dumps(
+                {
+                    "fleet": FLEET,
+                    "plan_rate": self.cfg.plan_rate,
+                    "core": {"mode": self.cfg.fleet_mode},
+                    "zenoh": {"listen": [self.coordinator_endpoint]},
+                }
+            )
+        )
         argv = [sys.executable, "-m", "fleet.cli", "run", "--config", str(path)]
         if self.cfg.record_mcap and _fleet_supports_record():
             self.mcap = self.run_dir / "coordinator.mcap"
@@ -233,8 +252,10 @@ class SilRun:
         while waiting and time.monotonic() < deadline:
             for name, child in self.supervisor.children.items():
                 if not child.alive:
-                    raise RuntimeError(f"{name} exited with {child.proc.returncode} during startup:\n"
-                                       f"{self.supervisor.tail(name)}")
+                    raise RuntimeError(
+                        f"{name} exited with {child.proc.returncode} during startup:\n"
+                        f"{self.supervisor.tail(name)}"
+                    )
             for rid in sorted(waiting):
                 st = self.status(rid, timeout=0.5)
                 if st and st.get("cycles", 0) > 0 and (not self.cfg.coordinator or st.get("plans_received")):
@@ -261,8 +282,12 @@ class SilRun:
             time.sleep(min(1.0, max(0.0, end - time.monotonic())))
             for name, child in self.supervisor.children.items():
                 if not child.alive and child.returncode is None:
-                    log.error("sil event=process_died name=%s code=%s\n%s", name, child.proc.returncode,
-                              self.supervisor.tail(name))
+                    log.error(
+                        "sil event=process_died name=%s code=%s\n%s",
+                        name,
+                        child.proc.returncode,
+                        self.supervisor.tail(name),
+                    )
                     child.returncode = child.proc.returncode
             if progress is not None:
                 progress(self.progress_line())
@@ -290,14 +315,26 @@ class SilRun:
         processes = self.stop_processes()
         rec = self.runner.recorder.record()
         sc = self.scenario
-        m = episode_metrics(rec, self.world.static_map, self.world.robot_spec, "follow", sc.success.catch_distance,
-                            sc.success.max_lost_time)
+        m = episode_metrics(
+            rec,
+            self.world.static_map,
+            self.world.robot_spec,
+            "follow",
+            sc.success.catch_distance,
+            sc.success.max_lost_time,
+        )
         from sim_hil.plot import plot_episode
 
-        png = plot_episode(self.run_dir / "trajectories.png", self.world.static_map, rec,
-                           f"follow-sim run {sc.name}, {len(self.ids)} robots, seed {self.cfg.seed}: following "
-                           f"score {m['following_score']:.1f} %", self.world.robot_spec.radius,
-                           self.world.target_radius, sc.bounds)
+        png = plot_episode(
+            self.run_dir / "trajectories.png",
+            self.world.static_map,
+            rec,
+            f"follow-sim run {sc.name}, {len(self.ids)} robots, seed {self.cfg.seed}: following "
+            f"score {m['following_score']:.1f} %",
+            self.world.robot_spec.radius,
+            self.world.target_radius,
+            sc.bounds,
+        )
         plan_received = {rid: bool(st and st.get("plans_received")) for rid, st in self.final_status.items()}
         return {
             "following_score": m["following_score"],
@@ -306,7 +343,9 @@ class SilRun:
             "collision_kinds": m["collisions"],
             "success": m["success"],
             "plan_received": plan_received,
-            "plans_received": {rid: (st or {}).get("plans_received", 0) for rid, st in self.final_status.items()},
+            "plans_received": {
+                rid: (st or {}).get("plans_received", 0) for rid, st in self.final_status.items()
+            },
             "following_score_per_robot": m["following_score_per_robot"],
             "average_distance_per_robot": m["average_distance_per_robot"],
             "processes": processes,
@@ -328,8 +367,11 @@ class SilRun:
         out = {}
         for name in list(self.supervisor.children):
             c = self.supervisor.stop(name)
-            out[name] = {"returncode": c.returncode, "stop_s": None if c.stop_s is None else round(c.stop_s, 3),
-                         "killed": c.killed}
+            out[name] = {
+                "returncode": c.returncode,
+                "stop_s": None if c.stop_s is None else round(c.stop_s, 3),
+                "killed": c.killed,
+            }
         return out
 
     def close(self) -> None:
@@ -368,7 +410,9 @@ def run_sil(cfg: SilConfig, duration: float, progress=None) -> dict[str, Any]:
 
 def format_result(result: dict[str, Any]) -> str:
     """A short human summary for stderr (the JSON line is for machines)."""
-    return (f"following score {result['following_score']:.1f} %, average obstacle distance "
-            f"{result['avg_obstacle_distance_m']:.2f} m, collisions {result['collisions']}, plans "
-            f"{result['plans_received']}, clean exit {result['clean_exit']}, late world steps "
-            f"{result['late_steps']}/{result['world_steps']}")
+    return (
+        f"following score {result['following_score']:.1f} %, average obstacle distance "
+        f"{result['avg_obstacle_distance_m']:.2f} m, collisions {result['collisions']}, plans "
+        f"{result['plans_received']}, clean exit {result['clean_exit']}, late world steps "
+        f"{result['late_steps']}/{result['world_steps']}"
+    )

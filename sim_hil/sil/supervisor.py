@@ -46,8 +46,15 @@ class Supervisor:
         out = log_path.open("wb")
         full_env = {**os.environ, **(env or {}), "PYTHONUNBUFFERED": "1"}
         full_env.pop("NOTIFY_SOCKET", None)  # the children are not this process's service
-        proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                start_new_session=True, env=full_env, cwd=self.run_dir)
+        proc = subprocess.Popen(
+            argv,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+            env=full_env,
+            cwd=self.run_dir,
+        )
         out.close()
         child = Child(name, argv, log_path, proc)
         self.children[name] = child
