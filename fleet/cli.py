@@ -12,6 +12,7 @@ import argparse
 import logging
 import sys
 import time
+from pathlib import Path
 
 from msgs.errors import ConfigError
 
@@ -27,6 +28,9 @@ def _run(args: argparse.Namespace) -> int:
 
     cfg = fleet_config.load(args.config, mode=args.mode, fleet=args.fleet, plan_rate=args.plan_rate,
                             listen=args.listen, connect=args.connect)
+    if args.record and Path(args.record).exists():
+        print(f"follow-fleet run: {args.record} exists; a recording never overwrites one", file=sys.stderr)
+        return 2
     port = args.foxglove_port if args.foxglove else None
     return daemon.main(cfg, record=args.record, foxglove_port=port, foxglove_host=args.foxglove_host)
 
@@ -44,15 +48,17 @@ def _config_docs(args: argparse.Namespace) -> int:
 
 def _operator_session(args: argparse.Namespace):
     """(session, fleet name) for the operator commands: linked to the coordinator's endpoint."""
-    from fleet.fleet_config import load, operator_settings
     from msgs.zenoh_session import ZenohSettings, open_session
 
-    if args.connect:
-        settings = ZenohSettings(connect=tuple(args.connect))
-        fleet = args.fleet or (load(args.config).fleet if args.config else "default")
+    if args.connect and (args.fleet or not args.config):
+        # Without a config file the command imports no planner: it starts in a fraction of a second.
+        settings, fleet = ZenohSettings(connect=tuple(args.connect)), args.fleet or "default"
     elif args.config:
+        from fleet.fleet_config import load, operator_settings
+
         cfg = load(args.config, fleet=args.fleet)
-        settings, fleet = operator_settings(cfg), cfg.fleet
+        settings = ZenohSettings(connect=tuple(args.connect)) if args.connect else operator_settings(cfg)
+        fleet = cfg.fleet
     else:
         raise ConfigError("say where the coordinator is: --connect tcp/HOST:PORT or --config fleet.toml")
     return open_session(settings), fleet
@@ -64,13 +70,18 @@ def _fetch(session, fleet: str, timeout: float):
     from msgs.zenoh_session import QueryError
 
     deadline = time.monotonic() + timeout
+    # A query sent before the link is up waits out its whole timeout for nothing: wait for a link first
+    # (to a peer, or to the router in client mode).
+    while not (list(session.info.peers_zid()) or list(session.info.routers_zid())) \
+            and time.monotonic() < deadline:
+        time.sleep(0.005)
     while True:
         remaining = deadline - time.monotonic()
         try:
             return fetch_status(session, fleet, timeout=max(0.05, min(0.3, remaining)))
-        except QueryError:
+        except QueryError as exc:
             if deadline - time.monotonic() <= 0:
-                raise
+                raise QueryError(f"{exc} (asked for {timeout:.1f} s)") from exc
             time.sleep(0.02)
 
 

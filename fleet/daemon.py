@@ -69,7 +69,6 @@ class Coordinator:
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._reports: dict[str, RobotReport] = {}
-        self._left: dict[str, float] = {}  # robot id -> when its token vanished, for status
         self._pending_reports: deque[RobotReport] = deque(maxlen=_PENDING_MAX)
         self._pending_commands: deque[FleetCommand] = deque(maxlen=_PENDING_MAX)
         self._impostors: Counter[str] = Counter()
@@ -107,13 +106,10 @@ class Coordinator:
             return
         with self._lock:
             self._reports[report.robot_id] = report
-            self._left.pop(report.robot_id, None)
             if self.fleet_log is not None:
                 self._pending_reports.append(report)
 
-    def _on_leave(self, robot_id: str) -> None:
-        with self._lock:
-            self._left[robot_id] = time.time()
+    def _on_leave(self, _robot_id: str) -> None:
         self._wake.set()
 
     def _on_command(self, _key: str, command: FleetCommand) -> None:
@@ -159,8 +155,9 @@ class Coordinator:
         """One plan from the members' latest reports at the current time; published if there is one."""
         now = time.time()
         with self._lock:
-            self._forget(now)
-            planned = members(self._presence.alive(), self._reports, now, self.cfg.robot_lease)
+            alive = self._presence.alive()
+            self._forget(now, alive)
+            planned = members(alive, self._reports, now, self.cfg.robot_lease)
             new_reports = list(self._pending_reports)
             commands = list(self._pending_commands)
             self._pending_reports.clear()
@@ -191,11 +188,11 @@ class Coordinator:
             self._status_text = text
         return plan
 
-    def _forget(self, now: float) -> None:
-        for robot_id, left in list(self._left.items()):
-            if now - left > self.cfg.forget_after:
-                del self._left[robot_id]
-                self._reports.pop(robot_id, None)
+    def _forget(self, now: float, alive: frozenset[str]) -> None:
+        """Drop robots without a token whose last report is older than forget_after from the status."""
+        for robot_id, report in list(self._reports.items()):
+            if robot_id not in alive and now - report.stamp > self.cfg.forget_after:
+                del self._reports[robot_id]
 
     def _target_state(self, plan: FormationPlan | None, now: float) -> TargetEstimate | None:
         if plan is not None:

@@ -32,8 +32,8 @@ class CoordinatorConfig:
     robot_lease: float = param(2.0, "a robot that goes away leaves the plan within this time: at once when "
                                     "its liveliness token is withdrawn, and once its last report is this "
                                     "old even while its token stays", "s", lo=0.2, hi=10.0)
-    forget_after: float = param(60.0, "a robot that left stays listed in status (as gone) for this long",
-                                "s", lo=0.0, hi=86400.0)
+    forget_after: float = param(60.0, "a robot without a token stays listed in status (as gone) until its "
+                                      "last report is this old", "s", lo=0.0, hi=86400.0)
     core: FleetConfig = param(FleetConfig(), "the formation planner (fleet.core)")
     zenoh: ZenohSettings = param(ZenohSettings(), "the coordinator's zenoh session; robots connect to its "
                                                   "listen endpoints")

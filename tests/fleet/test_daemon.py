@@ -258,8 +258,9 @@ def test_status_lists_the_robots_with_their_mode_and_the_target(coordinator, rob
                     and len(coordinator.coordinator.status()["robots"]) == 2)
     t0 = time.monotonic()
     code = cli.main(["status", "--connect", coordinator.endpoint, "--fleet", FLEET])
-    print(f"status answered in {time.monotonic() - t0:.3f} s (fresh session)", file=sys.stderr)
+    elapsed = time.monotonic() - t0
     out = capsys.readouterr().out
+    print(f"\nstatus (new session, link, query, render) answered in {elapsed:.3f} s")
     assert code == 0, out
     lines = out.splitlines()
     assert lines[0].startswith(f"fleet {FLEET}  mode potential  plan #")

@@ -196,9 +196,13 @@ def test_the_live_view_advertises_the_recording_channels_and_streams_the_goals(p
         assert channels["/robots/r0/scan"]["schemaName"] == "foxglove.PointCloud"
         goals = channels["/goals"]
         ws.send_text(json.dumps({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": goals["id"]}]}))
-        for _ in range(100):  # the subscription is asynchronous: log until a message comes back
+        ws.sock.settimeout(0.1)
+        for _ in range(100):  # the subscription is taken up asynchronously: log until a message comes back
             fleet_log.plan(plan, core, NOW)
-            opcode, payload = ws.recv()
+            try:
+                opcode, payload = ws.recv()
+            except TimeoutError:
+                continue
             if opcode == 0x2 and payload[0] == 0x01:  # binary messageData: op, subscription id, time, message
                 sub_id, = struct.unpack("<I", payload[1:5])
                 break
