@@ -90,6 +90,20 @@ class MotorDriverConfig:
     arm_timeout: float = param(
         1.0, "after (re)arming, an axis must reach closed loop within this time", "s", lo=0.05, hi=10.0
     )
+    send_timeout: float = param(
+        0.1,
+        "longest wait for one frame to be written (slcan's serial write stalls for ms when the CPU is busy)",
+        "s",
+        lo=0.001,
+        hi=1.0,
+    )
+    send_failures_to_fault: int = param(
+        3,
+        "consecutive failed sends that make a bus fault (one lost frame is covered by the next cycle's "
+        "command and by the ODrive watchdog; a dead bus fails every send)",
+        lo=1,
+        hi=100,
+    )
     vel_ramp: bool = param(False, "use the ODrive's VEL_RAMP input mode instead of PASSTHROUGH")
     reconnect_interval: float = param(
         1.0, "time between bus reopen attempts after the bus is lost", "s", lo=0.05, hi=10.0

@@ -62,6 +62,7 @@ class OdriveCanMotors:
         self.faults: tuple[str, ...] = ()
         self.armed = False
         self.bus_errors = 0
+        self._send_failures = 0  # consecutive; a bus fault after cfg.send_failures_to_fault
         self.malformed = 0
         self._armed_at = 0.0
         self._opened_at = 0.0
@@ -115,12 +116,16 @@ class OdriveCanMotors:
         if self.bus is None:
             return False
         try:
-            self.bus.send(msg, timeout=0.01)
+            self.bus.send(msg, timeout=self.cfg.send_timeout)
+            self._send_failures = 0
             return True
         except (can.CanError, OSError) as exc:
             # socketcan: ENOBUFS when the tx queue is full (no ack: cable off, bus-off); slcan: port gone.
             self.bus_errors += 1
-            self._fault(f"bus: send failed: {exc}", idle=False)
+            self._send_failures += 1
+            log.warning("motors event=send_failed consecutive=%d error=%r", self._send_failures, str(exc))
+            if self._send_failures >= self.cfg.send_failures_to_fault:
+                self._fault(f"bus: send failed: {exc}", idle=False)
             return False
 
     # -- faults ----------------------------------------------------------------------------------------------
@@ -141,7 +146,7 @@ class OdriveCanMotors:
             if self.bus is None:
                 return
             try:
-                self.bus.send(op.set_axis_state(axis.node_id, op.STATE_IDLE), timeout=0.01)
+                self.bus.send(op.set_axis_state(axis.node_id, op.STATE_IDLE), timeout=self.cfg.send_timeout)
             except (can.CanError, OSError):
                 self.bus_errors += 1
 

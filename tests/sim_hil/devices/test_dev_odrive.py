@@ -136,7 +136,18 @@ def test_send_failures_and_bus_off_are_faults_not_crashes():
             )
 
         real_send = r.motors.bus.send
-        r.motors.bus.send = enobufs
+        failures = iter([True])
+
+        def one_lost_frame(msg, timeout=None):
+            if next(failures, False):
+                enobufs(msg, timeout)
+            real_send(msg, timeout)
+
+        r.motors.bus.send = one_lost_frame
+        assert r.motors.set_velocity(1.0, 1.0) is False  # one frame lost: the next cycle covers it
+        assert not r.motors.faulted and r.motors.armed
+        r.motors.bus.send = enobufs  # a dead bus fails every send
+        assert r.motors.set_velocity(1.0, 1.0) is False
         assert r.motors.set_velocity(1.0, 1.0) is False
         assert r.motors.faulted and not r.motors.armed
         r.motors.bus.send = real_send
