@@ -69,6 +69,8 @@ class EnvConfig:
     obstacles: tuple[int, int] = param((2, 6), "static obstacles per scene (inclusive range)", lo=0, hi=40)
     pedestrians: tuple[int, int] = param((0, 2), "pedestrians per scene (inclusive range)", lo=0, hi=30)
     movers: tuple[int, int] = param((0, 3), "blind scripted robots crossing the room per scene", lo=0, hi=20)
+    mover_speed: tuple[float, float] = param((0.3, 0.6), "their speed, drawn per robot", "m/s", lo=0.0, hi=3.0)
+    mover_delay: tuple[float, float] = param((0.0, 30.0), "their start delay, drawn per robot", "s", lo=0.0)
     goal_speed_max: float = param(0.4, "goal speed drawn in [0, this] (paper: target v_t in [0, 0.4])", "m/s",
                                   lo=0.0, hi=1.0)
     goal_directions: int = param(8, "the fixed set of goal directions, evenly spaced", lo=1, hi=64)
@@ -145,7 +147,7 @@ class FollowEnv(gym.vector.VectorEnv):
         if movers:
             sc = dataclasses.replace(sc, random_movers=RandomMovers(
                 count=movers, center=(0.0, 0.0), radius=0.5 * c.room - 0.5, spread=0.3 * c.room,
-                speed=(0.3, 0.6), delay=(0.0, 0.5 * c.world_steps * 0.1)))
+                speed=c.mover_speed, delay=c.mover_delay))
         return sc
 
     def _static_clearance(self, xy: np.ndarray, b: np.ndarray) -> np.ndarray:
