@@ -254,8 +254,9 @@ def test_a_frozen_robot_process_loses_its_token_after_the_zenoh_lease(coordinato
 def test_status_lists_the_robots_with_their_mode_and_the_target(coordinator, robots, capsys):
     robots("r1", (0.0, 1.0))
     robots("r2", (0.0, -1.0))
-    assert wait_for(lambda: coordinator.coordinator.status()["plan_seq"] is not None
-                    and len(coordinator.coordinator.status()["robots"]) == 2)
+    status = coordinator.coordinator.status
+    assert wait_for(lambda: status()["plan_seq"] is not None and len(status()["robots"]) == 2
+                    and all(r["report_age"] is not None for r in status()["robots"]))
     t0 = time.monotonic()
     code = cli.main(["status", "--connect", coordinator.endpoint, "--fleet", FLEET])
     elapsed = time.monotonic() - t0
@@ -268,7 +269,7 @@ def test_status_lists_the_robots_with_their_mode_and_the_target(coordinator, rob
     assert "robots: 2 alive of 2 seen" in out
     rows = {line.split()[0]: line for line in lines if line.startswith("  r")}
     assert sorted(rows) == ["r1", "r2"]
-    assert all("yes" in row and "FOLLOW_PLAN" in row and row.endswith(" ok") for row in rows.values())
+    assert all("yes" in row and "FOLLOW_PLAN" in row and row.endswith(" ok") for row in rows.values()), out
 
 
 def test_status_without_a_coordinator_says_so(capsys):
