@@ -91,21 +91,21 @@ def _status(args: argparse.Namespace) -> int:
 
     session, fleet = _operator_session(args)
     with session:
-        while True:
-            try:
-                screen = render_status(_fetch(session, fleet, args.timeout))
-                ok = True
-            except (QueryError, StatusError) as exc:
-                screen, ok = f"no status from the coordinator of fleet {fleet}: {exc}", False
-            if not args.watch:
-                print(screen, file=sys.stdout if ok else sys.stderr)
-                return 0 if ok else 1
-            clear = "\x1b[H\x1b[2J" if sys.stdout.isatty() else ""
-            print(f"{clear}{screen}\n(every {args.interval:.1f} s; Ctrl-C ends)", flush=True)
-            try:
+        try:
+            while True:
+                try:
+                    screen = render_status(_fetch(session, fleet, args.timeout))
+                    ok = True
+                except (QueryError, StatusError) as exc:
+                    screen, ok = f"no status from the coordinator of fleet {fleet}: {exc}", False
+                if not args.watch:
+                    print(screen, file=sys.stdout if ok else sys.stderr)
+                    return 0 if ok else 1
+                clear = "\x1b[H\x1b[2J" if sys.stdout.isatty() else ""
+                print(f"{clear}{screen}\n(every {args.interval:.1f} s; Ctrl-C ends)", flush=True)
                 time.sleep(args.interval)
-            except KeyboardInterrupt:
-                return 0
+        except KeyboardInterrupt:  # Ctrl-C is how --watch ends
+            return 0
 
 
 def _command(args: argparse.Namespace) -> int:
