@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 import tomllib
 import typing
 from pathlib import Path
@@ -52,7 +53,9 @@ def _coerce(key: str, kind: Any, value: Any) -> Any:
             raise ConfigError(f"{key}: expected an integer, got {value!r}")
         return value
     if kind is float:
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        # A TOML integer has no size limit: one too large for a float is as bad as inf.
+        if (isinstance(value, bool) or not isinstance(value, int | float)
+                or (isinstance(value, int) and abs(value) > sys.float_info.max) or not math.isfinite(value)):
             raise ConfigError(f"{key}: expected a finite number, got {value!r}")
         return float(value)
     if kind is str:
@@ -103,7 +106,7 @@ def load_toml(cls: type[T], path: str | Path) -> T:
             data = tomllib.load(f)
     except FileNotFoundError as exc:
         raise ConfigError(f"config file not found: {path}") from exc
-    except tomllib.TOMLDecodeError as exc:
+    except ValueError as exc:  # TOMLDecodeError, UnicodeDecodeError (TOML is UTF-8), ints of over 4300 digits
         raise ConfigError(f"{path}: invalid TOML: {exc}") from exc
     return from_mapping(cls, data)
 
