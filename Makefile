@@ -16,8 +16,11 @@ $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/pip install -q -e '.[train,sim,dev,fleet]'
 	touch $(STAMP)
 
+# The main job: the whole fleet as real processes (3 x follow-onboard, 1 x follow-fleet) against emulated
+# lidars and motor controllers on pseudo-terminals, zenoh on 127.0.0.1, the shipped model.
+DEMO_ARGS ?= --scenario crowd --robots 3 --duration 60 --out out/demo
 demo: $(STAMP)
-	$(BIN)/follow-sim demo
+	$(BIN)/follow-sim run $(DEMO_ARGS)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
