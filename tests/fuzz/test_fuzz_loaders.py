@@ -124,8 +124,9 @@ def test_from_mapping_over_mutated_config_tables_raises_only_config_error(data):
 
 
 @settings(max_examples=400, deadline=None)
-@given(st.dictionaries(st.sampled_from(["mode", "listen", "connect", "multicast_scouting", "config_file", "lease",
-                                        "keep_alive", "connect_retry_max", "bogus"]), toml_values, max_size=5))
+@given(st.dictionaries(st.sampled_from(["mode", "listen", "connect", "multicast_scouting", "config_file",
+                                        "lease", "keep_alive", "connect_retry_max", "bogus"]),
+                       toml_values, max_size=5))
 def test_from_mapping_over_random_zenoh_tables_raises_only_config_error(table):
     returns_or_raises_config_error(from_mapping, ZenohSettings, table, expect=ZenohSettings)
 
@@ -184,7 +185,8 @@ bad_files = pytest.mark.parametrize("raw", [NOT_UTF8, HUGE_INT], ids=["not-utf8"
 
 
 @bad_files
-@pytest.mark.xfail(raises=ValueError, strict=True, reason=f"onboard.robot_config.load_robot_config {TOML_BUG}")
+@pytest.mark.xfail(raises=ValueError, strict=True,
+                   reason=f"onboard.robot_config.load_robot_config {TOML_BUG}")
 def test_robot_config_file_that_is_not_toml_raises_config_error(scratch, raw):
     scratch.write_bytes(raw)
     with pytest.raises(ConfigError):
@@ -218,7 +220,8 @@ def test_parse_scenario_over_mutated_shipped_scenarios_raises_only_scenario_or_c
 @settings(max_examples=300, deadline=None)
 @given(st.dictionaries(st.sampled_from(["name", "duration", "dt", "bounds", "shapes", "robots", "robot",
                                         "target", "pedestrians", "scripted_robots", "random_movers",
-                                        "success", "other"]), toml_values, max_size=8).filter(small_numbers_only))
+                                        "success", "other"]), toml_values, max_size=8)
+       .filter(small_numbers_only))
 def test_parse_scenario_over_random_tables_raises_only_scenario_or_config_error(table):
     returns_or_raises_config_error(parse_scenario, table, expect=Scenario)
 
@@ -246,7 +249,8 @@ def test_scenario_files_of_random_or_mutated_utf8_raise_only_scenario_error(scra
 
 
 @bad_files
-@pytest.mark.xfail(raises=ValueError, strict=True, reason=f"sim_hil.scenarios.loader.load_scenario {TOML_BUG}")
+@pytest.mark.xfail(raises=ValueError, strict=True,
+                   reason=f"sim_hil.scenarios.loader.load_scenario {TOML_BUG}")
 def test_scenario_file_that_is_not_toml_raises_scenario_error(scratch, raw):
     scratch = scratch.with_name("scenario.toml")
     scratch.write_bytes(raw)
