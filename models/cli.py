@@ -79,10 +79,11 @@ def _evaluate(args) -> int:
 
     from onboard.observation import ObservationSpec
     from sim_hil.local_eval import LOCAL_SCENES, ClassicalPlanner, OnnxPlanner, evaluate_local
+    from sim_hil.scenarios import load_scenario
 
     spec = ObservationSpec()
     planner = ClassicalPlanner() if args.planner == "classical" else OnnxPlanner(args.model, spec)
-    total = sum(400 for _ in LOCAL_SCENES)  # the scenes' duration in steps; episodes run in parallel
+    total = sum(load_scenario(n).steps for n in LOCAL_SCENES)  # at most; all episodes of a scene run together
     with tqdm(total=total, desc=f"evaluate {args.planner}", unit="step", file=sys.stderr) as bar:
         result = evaluate_local(planner, args.episodes, args.seed, spec, progress=bar.update)
     print(json.dumps(result))

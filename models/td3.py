@@ -11,7 +11,7 @@ Read top to bottom, as in CleanRL's td3_continuous_action.py:
      carries a behaviour-cloning term on the demonstration samples only (TD3+BC, Fujimoto & Gu 2021); as the
      buffer fills with the policy's own data that term fades by itself.
 A run lives in runs/<name>__seed<seed>__<time>/: config.toml, metrics.csv, curves.png, checkpoint.pt,
-buffer.npz. `resume` reloads networks, optimisers, buffer and counters; the environment restarts with fresh
+buffer.npz, and snapshots/step<t>.pt (the actor at every periodic evaluation). `resume` reloads networks, optimisers, buffer and counters; the environment restarts with fresh
 episodes seeded from (seed, step).
 """
 
@@ -214,6 +214,18 @@ def save_checkpoint(run: Run, agent: Agent, buffer: ReplayBuffer) -> None:
     tmp.replace(run.checkpoint)
 
 
+def save_snapshot(run: Run, agent: Agent) -> Path:
+    """The actor at an evaluation, as snapshots/step<t>.pt (exportable like a checkpoint), so that a later
+    checkpoint that evaluates worse does not erase a better one."""
+    d = run.dir / "snapshots"
+    d.mkdir(exist_ok=True)
+    path = d / f"step{run.t:07d}.pt"
+    torch.save({"agent": {"actor": agent.actor.state_dict()}, "t": run.t, "wall_s": run.wall_s,
+                "last_eval": run.last_eval, "config": asdict(run.cfg),
+                "env_steps": run.t * run.cfg.env.n_worlds * run.cfg.env.n_robots}, path)
+    return path
+
+
 def load_run(run_dir: Path) -> tuple[Run, dict]:
     cfg = load_config(run_dir / "config.toml")
     ck = torch.load(run_dir / "checkpoint.pt", weights_only=False)
@@ -368,6 +380,7 @@ def train(run: Run, checkpoint: dict | None = None, show_progress: bool = True) 
                                  "scenes": evaluate_local(TorchPlanner(agent.actor), cfg.eval_episodes,
                                                           cfg.eval_seed, spec)}
                 row.update({f"eval/{k}": v["success_rate"] for k, v in run.last_eval["scenes"].items()})
+                save_snapshot(run, agent)
                 bar.set_description("train")
             _append_metrics(run.dir / "metrics.csv", row)
             bar.set_postfix(ret=f"{row.get('charts/episode_return', math.nan):.2f}",

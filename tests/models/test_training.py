@@ -54,6 +54,7 @@ def test_train_checkpoint_resume_export_end_to_end(tmp_path, capsys):
     first = torch.load(run / "checkpoint.pt", weights_only=False)
     assert first["env_steps"] == 100 * 4 and first["warm_started"]
     assert set(first["last_eval"]["scenes"]) == {"passing", "crossing", "random"}
+    assert (run / "snapshots" / "step0000100.pt").exists()
 
     assert main(["resume", str(run), "--total-steps", "150"]) == 0
     resumed = torch.load(run / "checkpoint.pt", weights_only=False)
