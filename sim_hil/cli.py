@@ -111,12 +111,23 @@ def add_eval(sub) -> None:
     p.set_defaults(func=_eval)
 
 
+def _wheel_bias(text: str) -> tuple[str, float]:
+    robot, sep, value = text.partition("=")
+    try:
+        if not sep:
+            raise ValueError
+        return robot, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected ROBOT=FRACTION, e.g. r0=0.05") from None
+
+
 def _run(args: argparse.Namespace) -> int:
     from sim_hil.sil.run import SilConfig, format_result, run_sil
 
     cfg = SilConfig(scenario=args.scenario, robots=args.robots, seed=args.seed, out=Path(args.out),
                     model="auto" if args.model is None else args.model, world_hz=args.world_hz,
-                    fleet_mode=args.mode, record_mcap=not args.no_record)
+                    fleet_mode=args.mode, record_mcap=not args.no_record, faults=tuple(args.fault),
+                    wheel_bias=dict(args.wheel_bias))
 
     def progress(text: str) -> None:
         print(f"[follow-sim run] {text}", file=sys.stderr, flush=True)
@@ -142,7 +153,20 @@ def add_run(sub) -> None:
                    help="the coordinator's formation mode")
     p.add_argument("--world-hz", type=float, default=20.0, help="world steps per second (>= 10)")
     p.add_argument("--no-record", action="store_true", help="no MCAP recording by the coordinator")
+    p.add_argument("--fault", type=_fault, action="append", default=[], metavar="KIND@T[:ROBOT][:DURATION]",
+                   help="inject a fault T s into the run (repeatable; kinds and figures: docs/faults.md)")
+    p.add_argument("--wheel-bias", type=_wheel_bias, action="append", default=[], metavar="ROBOT=FRACTION",
+                   help="that robot's true wheel radius is (1 + FRACTION) x the nominal: odometry drift")
     p.set_defaults(func=_run)
+
+
+def _fault(text: str):
+    from sim_hil.sil.faults import parse_fault
+
+    try:
+        return parse_fault(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def build_parser() -> argparse.ArgumentParser:

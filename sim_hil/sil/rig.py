@@ -33,18 +33,68 @@ class VelocityCommand:
 
 
 class WorldDrivenPair(OdrivePair):
-    """An OdrivePair whose wheel motion is set by the world, with every Set_Input_Vel logged with its time."""
+    """An OdrivePair whose wheel motion is set by the world, with every Set_Input_Vel logged with its time,
+    and every change of what an axis drives toward (`drive`: a velocity command, entering or leaving closed
+    loop, the firmware's watchdog idling it) logged with its time: the wheels' physical truth."""
 
     def __init__(self, node_ids: tuple[int, int], firmware: str = "0.5") -> None:
         super().__init__(node_ids, firmware, accel_limit=0.0)
         self.commands: list[VelocityCommand] = []
+        self.drive: list[VelocityCommand] = []
+        self._driving = {n: 0.0 for n in node_ids}
 
     def handle(self, can_id: int, data: bytes, remote: bool, now: float):
         if not remote and can_id & 0x1F == SET_INPUT_VEL and len(data) >= 4:
             vel = float(np.frombuffer(bytes(data[:4]), dtype="<f4")[0])
             with self._lock:
                 self.commands.append(VelocityCommand(now, can_id >> 5, vel))
-        return super().handle(can_id, data, remote, now)
+        out = super().handle(can_id, data, remote, now)
+        self._log_drive(now)
+        return out
+
+    def tick(self, now: float):
+        out = super().tick(now)
+        self._log_drive(now)
+        return out
+
+    def _log_drive(self, now: float) -> None:
+        for node in self._driving:
+            v = self.commanded(node)
+            if v != self._driving[node]:
+                self._driving[node] = v
+                with self._lock:
+                    self.drive.append(VelocityCommand(now, node, v))
+
+    def drive_at(self, t: float) -> dict[int, float]:
+        """What each axis drove toward at monotonic time t (turns/s)."""
+        at = {n: 0.0 for n in self._driving}
+        with self._lock:
+            for c in self.drive:
+                if c.t > t:
+                    break
+                at[c.node_id] = c.turns_per_s
+        return at
+
+    def stopped_at(self, t0: float, t1: float = math.inf) -> float | None:
+        """The first time in [t0, t1) from which both axes drive toward zero until t1; None if none."""
+        with self._lock:
+            changes = [c for c in self.drive if t0 < c.t < t1]
+        moving = {n: v != 0.0 for n, v in self.drive_at(t0).items()}
+        since = t0 if not any(moving.values()) else None
+        for c in changes:
+            moving[c.node_id] = c.turns_per_s != 0.0
+            if any(moving.values()):
+                since = None
+            elif since is None:
+                since = c.t
+        return since
+
+    def moving_after(self, t0: float, t1: float = math.inf) -> float | None:
+        """The first time in [t0, t1) at which some axis drives toward a nonzero speed; None if none."""
+        if any(v != 0.0 for v in self.drive_at(t0).values()):
+            return t0
+        with self._lock:
+            return next((c.t for c in self.drive if t0 < c.t < t1 and c.turns_per_s != 0.0), None)
 
     def commanded(self, node_id: int) -> float:
         """The speed the axis drives toward, turns/s: its input velocity in closed-loop velocity control, else
@@ -67,12 +117,17 @@ class WorldDrivenPair(OdrivePair):
 
 @dataclass(frozen=True, slots=True)
 class WheelGeometry:
+    """`wheel_radius` is the nominal radius (what robot.toml says); `radius_scale` is true / nominal, the
+    odometry-drift fault: a worn or mis-measured wheel drives the robot `radius_scale` times as far per turn
+    as the robot believes, and its encoder turns `1 / radius_scale` times per metre of ground."""
+
     wheel_radius: float
     track_width: float
     left_node: int = 0
     right_node: int = 1
     left_sign: int = 1
     right_sign: int = -1
+    radius_scale: float = 1.0
 
 
 class ScanSource:
@@ -124,14 +179,12 @@ class RobotRig:
         g = self.wheels
         left = g.left_sign * self.pair.commanded(g.left_node) * TWO_PI
         right = g.right_sign * self.pair.commanded(g.right_node) * TWO_PI
-        return 0.5 * g.wheel_radius * (left + right), g.wheel_radius * (right - left) / g.track_width
+        r = g.wheel_radius * g.radius_scale
+        return 0.5 * r * (left + right), r * (right - left) / g.track_width
 
     def measured(self, left_rad: float, right_rad: float, left_rad_s: float, right_rad_s: float) -> None:
         """The world's encoders (wheel forward positive, rad, rad/s) into the pair (motor side, turns)."""
         g = self.wheels
-        self.pair.set_measured(
-            g.left_node, g.left_sign * left_rad / TWO_PI, g.left_sign * left_rad_s / TWO_PI
-        )
-        self.pair.set_measured(
-            g.right_node, g.right_sign * right_rad / TWO_PI, g.right_sign * right_rad_s / TWO_PI
-        )
+        k = 1.0 / (TWO_PI * g.radius_scale)  # the world's wheel turns at the nominal radius -> the true one's
+        self.pair.set_measured(g.left_node, g.left_sign * left_rad * k, g.left_sign * left_rad_s * k)
+        self.pair.set_measured(g.right_node, g.right_sign * right_rad * k, g.right_sign * right_rad_s * k)

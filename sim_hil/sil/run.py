@@ -15,6 +15,7 @@ received a plan, so the measured run starts with the whole fleet up.
 from __future__ import annotations
 
 import logging
+import math
 import os
 import signal
 import socket
@@ -29,10 +30,13 @@ from typing import Any
 import numpy as np
 
 from msgs import keys
-from msgs.messages import FormationPlan, RobotReport
+from msgs.messages import FormationPlan, RobotMode, RobotReport
 from msgs.zenoh_session import QueryError, TypedSubscriber, ZenohSettings, open_session, query_json
+from onboard.core import OnboardConfig
 from sim_hil.metrics import episode_metrics
 from sim_hil.scenarios import Scenario, load_scenario
+from sim_hil.sil.faults import Fault, FaultClock, fault_figures
+from sim_hil.sil.link_proxy import LinkProxy
 from sim_hil.sil.rig import RobotRig, ScanSource, WheelGeometry
 from sim_hil.sil.supervisor import Supervisor
 from sim_hil.sil.toml_out import dumps
@@ -42,6 +46,9 @@ from sim_hil.world import World
 log = logging.getLogger(__name__)
 
 FLEET = "sil"
+# The harness and a robot behind a cut-able link learn no peers by gossip: every link is an explicit endpoint,
+# so a link cut by the proxy cannot be bypassed by an autoconnect to the robot's or the coordinator's port.
+NO_GOSSIP = "{ scouting: { gossip: { enabled: false } } }\n"
 SHIPPED_MODEL = Path(__file__).resolve().parents[2] / "models" / "shipped" / "policy.onnx"
 
 
@@ -59,6 +66,8 @@ class SilConfig:
     record_mcap: bool = True
     startup_timeout: float = 60.0  # s: every process up and every robot holding a plan
     robot_overrides: dict[str, Any] = field(default_factory=dict)  # extra [core] keys for every robot
+    faults: tuple[Fault, ...] = ()  # sim_hil.sil.faults; each robot-join adds a dormant robot to the world
+    wheel_bias: dict[str, float] = field(default_factory=dict)  # robot id -> true/nominal wheel radius - 1
 
 
 def free_port() -> int:
@@ -87,12 +96,25 @@ def _fleet_supports_record() -> bool:
     return "--record" in out.stdout
 
 
+@dataclass(frozen=True, slots=True)
+class ReportChange:
+    """A report whose mode or faults differ from the robot's previous one."""
+
+    arrival: float  # monotonic
+    stamp: float  # the robot's UNIX stamp
+    robot_id: str
+    mode: RobotMode
+    faults: tuple[str, ...]
+
+
 class Wiretap:
-    """The harness's own view of the fleet over zenoh: every report and plan, with arrival times."""
+    """The harness's own view of the fleet over zenoh: the latest report of each robot, every change of a
+    robot's mode or faults, and every plan, with arrival times."""
 
     def __init__(self, session) -> None:
         self._lock = threading.Lock()
         self.reports: dict[str, RobotReport] = {}
+        self.changes: list[ReportChange] = []
         self.plans: list[tuple[float, FormationPlan]] = []  # (monotonic arrival, plan)
         self._subs = [
             TypedSubscriber(session, keys.all_reports(FLEET), RobotReport, self._on_report),
@@ -100,7 +122,13 @@ class Wiretap:
         ]
 
     def _on_report(self, _key: str, report: RobotReport) -> None:
+        now = time.monotonic()
         with self._lock:
+            last = self.reports.get(report.robot_id)
+            if last is None or (last.mode, last.faults) != (report.mode, report.faults):
+                self.changes.append(
+                    ReportChange(now, report.stamp, report.robot_id, report.mode, tuple(report.faults))
+                )
             self.reports[report.robot_id] = report
 
     def _on_plan(self, _key: str, plan: FormationPlan) -> None:
@@ -114,6 +142,33 @@ class Wiretap:
     def plans_since(self, t: float) -> list[tuple[float, FormationPlan]]:
         with self._lock:
             return [(a, p) for a, p in self.plans if a >= t]
+
+    def first_plan(self, t: float, test) -> tuple[float, FormationPlan] | None:
+        """The first plan arriving at or after monotonic t for which test(plan) holds."""
+        return next(((a, p) for a, p in self.plans_since(t) if test(p)), None)
+
+    def last_plan_stamp_before(self, t: float) -> float | None:
+        with self._lock:
+            stamps = [p.stamp for a, p in self.plans if a < t]
+        return stamps[-1] if stamps else None
+
+    def first_mode(self, robot_id: str, t: float, mode: RobotMode) -> tuple[float, float] | None:
+        """(arrival, stamp) of the robot's first change into `mode` arriving at or after monotonic t."""
+        with self._lock:
+            return next(
+                (
+                    (c.arrival, c.stamp)
+                    for c in self.changes
+                    if c.robot_id == robot_id and c.arrival >= t and c.mode is mode
+                ),
+                None,
+            )
+
+    def faults_seen(self, robot_id: str, t0: float, t1: float) -> list[str]:
+        """Every fault name the robot reported between monotonic t0 and t1."""
+        with self._lock:
+            seen = [c.faults for c in self.changes if c.robot_id == robot_id and t0 <= c.arrival < t1]
+        return sorted({name for faults in seen for name in faults})
 
     def report(self, robot_id: str) -> RobotReport | None:
         with self._lock:
@@ -129,8 +184,17 @@ class SilRun:
         self.cfg = cfg
         sc = load_scenario(cfg.scenario)
         self.scenario: Scenario = replace(sc, dt=1.0 / cfg.world_hz)
-        self.world = World(self.scenario, seed=cfg.seed, n_robots=cfg.robots)
+        joins = [f.robot for f in cfg.faults if f.kind == "robot-join"]
+        n = (cfg.robots if cfg.robots is not None else len(sc.robots)) + len(joins)
+        self.world = World(self.scenario, seed=cfg.seed, n_robots=n)
         self.ids = [f"r{i}" for i in range(self.world.n_robots)]
+        # Robots that join mid-run stand powered off in the world (last in the list) until their join.
+        self.dormant = set(self.ids[len(self.ids) - len(joins):]) if joins else set()
+        if sorted(joins) != sorted(self.dormant):
+            raise ValueError(f"robot-join faults must name the last robots: {sorted(self.dormant)}")
+        unknown = {f.robot for f in cfg.faults if f.robot} - set(self.ids)
+        if unknown:
+            raise ValueError(f"faults name unknown robots {sorted(unknown)}; robots are {self.ids}")
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.run_dir = Path(cfg.out).resolve() / f"{self.scenario.name}-{stamp}-s{cfg.seed}-{os.getpid()}"
         self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -142,6 +206,14 @@ class SilRun:
         self.tap: Wiretap | None = None
         self.coordinator_endpoint = endpoint()
         self.robot_endpoints = {rid: endpoint() for rid in self.ids}
+        self.proxies: dict[str, LinkProxy] = {}  # robot id -> its link to the coordinator
+        self.no_gossip = self.run_dir / "no-gossip.json5"
+        self.no_gossip.write_text(NO_GOSSIP)
+        self.fault_clock = FaultClock(self, list(cfg.faults))
+        self.killed: dict[str, float] = {}  # robot id -> monotonic time it was killed
+        self.joined: dict[str, float] = {}  # robot id -> monotonic time it was started
+        goal = cfg.robot_overrides.get("goal", {})
+        self.plan_timeout = float(goal.get("plan_timeout", OnboardConfig().goal.plan_timeout))
         self.mcap: Path | None = None
         self.started_at: float | None = None  # monotonic time the measured run began
         self.final_status: dict[str, dict | None] = {}
@@ -160,30 +232,39 @@ class SilRun:
 
     def start(self) -> None:
         self._start_devices()
+        host, port = self.coordinator_endpoint.removeprefix("tcp/").rsplit(":", 1)
+        for rid in {f.robot for f in self.cfg.faults if f.kind == "link-cut"}:
+            self.proxies[rid] = LinkProxy((host, int(port)), name=rid).start()
         self.session = open_session(
-            ZenohSettings(connect=(self.coordinator_endpoint, *self.robot_endpoints.values()))
+            ZenohSettings(
+                connect=(self.coordinator_endpoint, *self.robot_endpoints.values()),
+                config_file=str(self.no_gossip),
+            )
         )
         self.tap = Wiretap(self.session)
         if self.cfg.coordinator:
             self.start_coordinator()
         for i, rid in enumerate(self.ids):
-            self.start_robot(i, rid)
+            if rid not in self.dormant:
+                self.start_robot(i, rid)
         self.wait_ready(self.cfg.startup_timeout)
 
     def _start_devices(self) -> None:
         spec = self.world.robot_spec
         lidar = spec.lidar
-        wheels = WheelGeometry(spec.wheel_radius, spec.track_width)
         for rid in self.ids:
             link_dir = self.run_dir / "devices" / rid
             link_dir.mkdir(parents=True, exist_ok=True)
+            scale = 1.0 + self.cfg.wheel_bias.get(rid, 0.0)
+            wheels = WheelGeometry(spec.wheel_radius, spec.track_width, radius_scale=scale)
             rig = RobotRig(
                 ScanSource(lidar.angle_min, lidar.angle_increment, lidar.beams), wheels, str(link_dir)
             )
             self.rigs.append(rig)
         self.runner = WorldRunner(self.world, self.rigs)  # publishes the first sensor readings
-        for rig in self.rigs:
-            rig.start()
+        for rid, rig in zip(self.ids, self.rigs, strict=True):
+            if rid not in self.dormant:
+                rig.start()
 
     def robot_config(self, i: int, rid: str) -> dict[str, Any]:
         spec = self.world.robot_spec
@@ -210,8 +291,15 @@ class SilRun:
                 "left_sign": rig.wheels.left_sign,
                 "right_sign": rig.wheels.right_sign,
             },
-            "zenoh": {"listen": [self.robot_endpoints[rid]], "connect": [self.coordinator_endpoint]},
+            "zenoh": self._robot_zenoh(rid),
         }
+
+    def _robot_zenoh(self, rid: str) -> dict[str, Any]:
+        listen = [self.robot_endpoints[rid]]
+        if rid in self.proxies:
+            via = self.proxies[rid].endpoint
+            return {"listen": listen, "connect": [via], "config_file": str(self.no_gossip)}
+        return {"listen": listen, "connect": [self.coordinator_endpoint]}
 
     def start_robot(self, i: int, rid: str) -> None:
         path = self.run_dir / f"{rid}.toml"
@@ -219,6 +307,38 @@ class SilRun:
             f"# follow-sim run: robot {rid}, spawn pose = anchor\n" + dumps(self.robot_config(i, rid))
         )
         self.supervisor.spawn(rid, [sys.executable, "-m", "onboard.cli", "run", "--config", str(path)])
+        self.joined[rid] = time.monotonic()
+
+    def join_robot(self, rid: str) -> None:
+        """Power up a dormant robot: its devices, then its process (it joins the fleet by itself)."""
+        i = self.ids.index(rid)
+        self.rigs[i].start()
+        self.dormant.discard(rid)
+        self.start_robot(i, rid)
+
+    def kill_robot(self, rid: str) -> None:
+        """SIGKILL the robot's process, as a power loss (its motor controllers' watchdog stops the wheels)."""
+        self.killed[rid] = time.monotonic()
+        self.supervisor.kill(rid)
+
+    def alive_ids(self, t: float) -> list[str]:
+        """The robots whose process ran at monotonic time t."""
+        return [
+            rid
+            for rid in self.ids
+            if self.joined.get(rid, math.inf) <= t and self.killed.get(rid, math.inf) > t
+        ]
+
+    def operator(self, command: str, *args: str) -> str:
+        """Run `follow-fleet COMMAND` against this fleet, as an operator would; its last output line."""
+        argv = [sys.executable, "-m", "fleet.cli", command, *args, "--connect", self.coordinator_endpoint,
+                "--fleet", FLEET]
+        try:
+            out = subprocess.run(argv, capture_output=True, text=True, timeout=30)
+        except subprocess.TimeoutExpired:
+            return f"follow-fleet {command}: timed out"
+        lines = (out.stdout + out.stderr).strip().splitlines()
+        return f"rc={out.returncode} " + (lines[-1] if lines else "")
 
     def start_coordinator(self) -> None:
         path = self.run_dir / "fleet.toml"
@@ -248,7 +368,7 @@ class SilRun:
     def wait_ready(self, timeout: float) -> None:
         """Until every robot has received a plan (with a coordinator) or reports (without one)."""
         deadline = time.monotonic() + timeout
-        waiting = set(self.ids)
+        waiting = set(self.ids) - self.dormant
         while waiting and time.monotonic() < deadline:
             for name, child in self.supervisor.children.items():
                 if not child.alive:
@@ -272,6 +392,7 @@ class SilRun:
         self.started_at = time.monotonic()
         self.runner.start_recording()
         self.runner.start()
+        self.fault_clock.start()
 
     def run_for(self, duration: float, progress=None) -> None:
         """Let the world run `duration` s of wall (and world) time; `progress(text)` about once a second."""
@@ -281,7 +402,7 @@ class SilRun:
         while time.monotonic() < end:
             time.sleep(min(1.0, max(0.0, end - time.monotonic())))
             for name, child in self.supervisor.children.items():
-                if not child.alive and child.returncode is None:
+                if not child.alive and child.returncode is None and name not in self.killed:
                     log.error(
                         "sil event=process_died name=%s code=%s\n%s",
                         name,
@@ -310,8 +431,9 @@ class SilRun:
     def finish(self) -> dict[str, Any]:
         """Stop the world, read the robots' final statuses, stop every process, compute the metrics."""
         assert self.runner is not None
+        self.fault_clock.stop()
         self.runner.stop()
-        self.final_status = {rid: self.status(rid) for rid in self.ids}
+        self.final_status = {rid: self.status(rid) for rid in self.ids if rid not in self.dormant}
         processes = self.stop_processes()
         rec = self.runner.recorder.record()
         sc = self.scenario
@@ -341,6 +463,17 @@ class SilRun:
             "avg_obstacle_distance_m": m["average_distance"],
             "collisions": m["collisions"]["total"],
             "collision_kinds": m["collisions"],
+            "contacts": [
+                {
+                    "t": round(c.t, 2),
+                    "robot": self.ids[c.robot],
+                    "kind": c.kind,
+                    "v": round(c.v, 3),
+                    "robot_closing": round(c.robot_closing, 3),
+                    "pedestrian_closing": round(c.other_closing, 3),
+                }
+                for c in self.runner.contacts
+            ],
             "success": m["success"],
             "plan_received": plan_received,
             "plans_received": {
@@ -349,7 +482,13 @@ class SilRun:
             "following_score_per_robot": m["following_score_per_robot"],
             "average_distance_per_robot": m["average_distance_per_robot"],
             "processes": processes,
-            "clean_exit": all(p["returncode"] == 0 and not p["killed"] for p in processes.values()),
+            "clean_exit": all(
+                p["returncode"] == 0 and not p["killed"]
+                for name, p in processes.items()
+                if name not in self.killed
+            ),
+            "faults": fault_figures(self, self.fault_clock.applied),
+            "wheel_bias": dict(self.cfg.wheel_bias),
             "duration_s": float(rec.times[-1] - rec.times[0]) if len(rec.times) > 1 else 0.0,
             "world_steps": self.runner.steps,
             "late_steps": self.runner.late_steps,
@@ -376,7 +515,11 @@ class SilRun:
 
     def close(self) -> None:
         """Everything down, whatever happened: processes, zenoh, world, devices. Safe to call twice."""
+        self.fault_clock.stop()
         self.supervisor.close()
+        for proxy in self.proxies.values():
+            proxy.close()
+        self.proxies = {}
         if self.tap is not None:
             self.tap.close()
             self.tap = None
@@ -415,4 +558,5 @@ def format_result(result: dict[str, Any]) -> str:
         f"{result['avg_obstacle_distance_m']:.2f} m, collisions {result['collisions']}, plans "
         f"{result['plans_received']}, clean exit {result['clean_exit']}, late world steps "
         f"{result['late_steps']}/{result['world_steps']}"
+        + "".join(f"\n  {row}" for row in result["faults"])
     )

@@ -43,7 +43,7 @@ class Supervisor:
 
     def spawn(self, name: str, argv: list[str], env: dict[str, str] | None = None) -> Child:
         log_path = self.run_dir / f"{name}.log"
-        out = log_path.open("wb")
+        out = log_path.open("ab")  # a restarted process (same name) continues its log
         full_env = {**os.environ, **(env or {}), "PYTHONUNBUFFERED": "1"}
         full_env.pop("NOTIFY_SOCKET", None)  # the children are not this process's service
         proc = subprocess.Popen(

@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -18,6 +19,22 @@ from sim_hil.world import World
 from sim_hil.world.recording import Recorder
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, slots=True)
+class Contact:
+    """The onset of a robot's contact with one kind of thing: world time, robot index, kind, the robot's
+    speed and commanded speed just before, and for a pedestrian who closed the gap: the robot's speed towards
+    the pedestrian and the pedestrian's towards the robot (m/s), so a robot standing still while a pedestrian
+    walks into it reads robot_closing 0, other_closing > 0."""
+
+    t: float
+    robot: int
+    kind: str
+    v: float
+    v_cmd: float
+    robot_closing: float = float("nan")
+    other_closing: float = float("nan")
 
 
 class WorldRunner:
@@ -32,6 +49,8 @@ class WorldRunner:
         self.max_lateness = 0.0
         self.steps = 0
         self.contact_steps = 0  # recorded steps in which some robot touched something
+        self.contacts: list[Contact] = []  # recorded contact onsets
+        self._touching: set[tuple[int, str]] = set()
         self._stop = threading.Event()
         self._recording = threading.Event()
         self._thread = threading.Thread(target=self._run, name="world", daemon=True)
@@ -61,12 +80,37 @@ class WorldRunner:
         """One world step now (the thread's body; tests may call it directly)."""
         commands = np.array([rig.body_command() for rig in self.rigs])
         with self.lock:
+            before = self._bodies()
             info = self.world.step(commands)
             if self._recording.is_set():
                 self.recorder.add(self.world, info)
                 self.contact_steps += bool(info.kinds.any())
+                self._log_contacts(info.collision_kinds, before, commands)
             self._publish_sensors()
         self.steps += 1
+
+    def _bodies(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        w = self.world
+        return w.robot_poses, w.robot_velocities, w.pedestrian_positions, w.pedestrian_velocities
+
+    def _log_contacts(self, hits: list, before: tuple, commands: np.ndarray) -> None:
+        poses, vels, ped_pos, ped_vel = before
+        touching = {(int(i), k) for i, k in hits}
+        for i, kind in sorted(touching - self._touching):
+            c = Contact(self.world.time, i, kind, float(vels[i, 0]), float(commands[i, 0]))
+            if kind == "pedestrian" and len(ped_pos):
+                gap = ped_pos - poses[i, :2]
+                j = int(np.argmin(np.hypot(gap[:, 0], gap[:, 1])))
+                u = gap[j] / max(float(np.hypot(*gap[j])), 1e-9)
+                heading = np.array([np.cos(poses[i, 2]), np.sin(poses[i, 2])])
+                robot_closing = float(vels[i, 0] * heading @ u)
+                c = replace(c, robot_closing=robot_closing, other_closing=float(-ped_vel[j] @ u))
+            self.contacts.append(c)
+            log.warning(
+                "sil event=contact t=%.2f robot=%d kind=%s v=%.2f v_cmd=%.2f robot_closing=%.2f "
+                "other_closing=%.2f", c.t, i, kind, c.v, c.v_cmd, c.robot_closing, c.other_closing
+            )
+        self._touching = touching
 
     def _run(self) -> None:
         dt = self.world.dt
