@@ -433,6 +433,7 @@ class SilRun:
         assert self.runner is not None
         self.fault_clock.stop()
         self.runner.stop()
+        odometry_error = self.odometry_error()
         self.final_status = {rid: self.status(rid) for rid in self.ids if rid not in self.dormant}
         processes = self.stop_processes()
         rec = self.runner.recorder.record()
@@ -488,6 +489,11 @@ class SilRun:
                 if name not in self.killed
             ),
             "faults": fault_figures(self, self.fault_clock.applied),
+            "odometry_error_m": odometry_error,
+            "net_displacement_m": {
+                rid: round(float(np.hypot(*(rec.robots[-1, i, :2] - rec.robots[0, i, :2]))), 3)
+                for i, rid in enumerate(self.ids)
+            },
             "wheel_bias": dict(self.cfg.wheel_bias),
             "duration_s": float(rec.times[-1] - rec.times[0]) if len(rec.times) > 1 else 0.0,
             "world_steps": self.runner.steps,
@@ -501,6 +507,17 @@ class SilRun:
             "plot": str(png),
             "mcap": str(self.mcap) if self.mcap is not None and self.mcap.exists() else None,
         }
+
+    def odometry_error(self) -> dict[str, float]:
+        """Per robot with a report: distance (m) between the pose it last reported (fleet frame, from its
+        odometry) and its true pose in the world now (at most one cycle's motion apart)."""
+        poses = self.world.robot_poses
+        out = {}
+        for i, rid in enumerate(self.ids):
+            rep = self.tap.report(rid)
+            if rep is not None:
+                out[rid] = round(float(np.hypot(rep.pose.x - poses[i, 0], rep.pose.y - poses[i, 1])), 3)
+        return out
 
     def stop_processes(self) -> dict[str, dict[str, Any]]:
         out = {}

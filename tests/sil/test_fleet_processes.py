@@ -65,14 +65,7 @@ def heading_to_goal(sil: SilRun, seconds: float) -> dict[str, tuple[float, float
     }
 
 
-XFAIL = (
-    'onboard/drivers/odrive_can.py sends each frame with a 10 ms timeout; on a loaded host pyserial '
-    'raises Write timeout for an slcan frame it wrote, which latches a bus fault'
-)
-
-
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=XFAIL)
 def test_two_robots_and_a_coordinator(tmp_path, fleet_cli):
     cfg = SilConfig(scenario="crowd", robots=2, out=tmp_path, record_mcap=False, model="")
     with SilRun(cfg) as sil:

@@ -1,0 +1,130 @@
+"""Issue 9's faults in the process-level SIL: each one injected into a running fleet (real processes,
+emulated devices), judged by what the emulated bus and the fleet's own messages show. Each test prints its
+figures (run with -s); docs/faults.md lists them.
+
+Wheel "zero" is what the emulated ODrive axes drive toward: a Set_Input_Vel of 0 or an axis out of closed loop
+(idled by the driver or by the firmware's own watchdog).
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from sim_hil.sil.faults import parse_fault
+from sim_hil.sil.run import SilConfig, SilRun
+
+SCAN_PERIOD = 0.1  # s: the LD06 at 10 Hz
+LIDAR_STOP_BOUND = 3 * SCAN_PERIOD  # issue 9: wheels at zero within 3 scan periods
+FALLBACK_BOUND = 0.5  # s after the plan goes stale, issue 9
+LEASE = 2.0  # s: the coordinator's robot_lease
+
+
+def run_with_faults(tmp_path, robots: int, duration: float, faults: list[str], **kw) -> dict:
+    cfg = SilConfig(
+        robots=robots,
+        out=tmp_path,
+        record_mcap=False,
+        faults=tuple(parse_fault(f) for f in faults),
+        **kw,
+    )
+    with SilRun(cfg) as sil:
+        sil.run_for(duration)
+        result = sil.finish()
+    print("\n" + json.dumps({"faults": result["faults"], "processes": result["processes"]}, indent=1))
+    return result
+
+
+def by_kind(result: dict) -> dict[str, dict]:
+    return {row["kind"]: row for row in result["faults"]}
+
+
+@pytest.mark.slow
+def test_lidar_unplugged_stalled_or_spewing_garbage_stops_the_wheels_and_recovers(tmp_path):
+    result = run_with_faults(
+        tmp_path, 3, 7.0, ["lidar-unplug@3:r0:1.5", "lidar-stall@3:r1:1.5", "lidar-garbage@3:r2:1.5"]
+    )
+    for kind, row in by_kind(result).items():
+        assert row["moving_before"], f"{kind}: the robot stood still before the fault, nothing to stop"
+        assert row["stop_s"] is not None and row["stop_s"] <= LIDAR_STOP_BOUND, (kind, row)
+        assert row["resume_s"] is not None, f"{kind}: the robot did not drive again after the lidar returned"
+    assert result["clean_exit"], result["processes"]
+
+
+@pytest.mark.slow
+def test_motor_faults_stop_the_robot_name_the_fault_and_hold_until_release(tmp_path):
+    result = run_with_faults(
+        tmp_path,
+        3,
+        9.0,
+        ["can-heartbeat@3:r0:1", "can-busoff@3:r1:1", "axis-error@3:r2", "release@6"],
+    )
+    rows = by_kind(result)
+    expected = {
+        "can-heartbeat": ["left: heartbeat lost"],
+        "can-busoff": ["left: heartbeat lost", "right: heartbeat lost"],
+        "axis-error": ["left: axis error MOTOR_FAILED"],
+    }
+    for kind, names in expected.items():
+        row = rows[kind]
+        assert row["moving_before"], f"{kind}: the robot stood still before the fault, nothing to stop"
+        assert row["stop_s"] is not None, (kind, row)
+        # The silence ends at 4 s; the wheels stay at zero until the operator's release at 6 s.
+        assert row["held_until_release"], (kind, row)
+        for name in names:
+            assert name in row["faults_reported"], (kind, row["faults_reported"])
+        assert row["resume_after_release_s"] is not None, f"{kind}: not re-armed by follow-fleet release"
+    assert rows["release"]["result"].startswith("rc=0"), rows["release"]
+    assert result["clean_exit"], result["processes"]
+
+
+@pytest.mark.slow
+def test_coordinator_killed_robots_follow_locally_then_take_the_new_plan(tmp_path):
+    result = run_with_faults(tmp_path, 2, 9.0, ["coordinator-kill@2:3"])
+    row = by_kind(result)["coordinator-kill"]
+    for rid in ("r0", "r1"):
+        fallback = row["fallback_after_stale_s"][rid]
+        assert fallback is not None and fallback <= FALLBACK_BOUND, (rid, row)
+        assert row["replan_after_restart_s"][rid] is not None, f"{rid} never took the new coordinator's plan"
+    assert result["clean_exit"], result["processes"]
+
+
+@pytest.mark.slow
+def test_robot_killed_then_robot_joining_replans_for_n_minus_1_then_n_plus_1(tmp_path):
+    result = run_with_faults(tmp_path, 3, 9.0, ["robot-kill@2:r2", "robot-join@4:r3"])
+    rows = by_kind(result)
+    assert rows["robot-kill"]["left_plan_s"] is not None and rows["robot-kill"]["left_plan_s"] <= LEASE
+    joined = rows["robot-join"]
+    assert joined["joined_plan_s"] is not None, "the new robot never entered the plan"
+    assert joined["robots_in_plan"] == ["r0", "r1", "r3"]
+    assert result["processes"]["r3"]["returncode"] == 0
+    assert result["clean_exit"], result["processes"]
+
+
+@pytest.mark.slow
+def test_zenoh_link_cut_robot_declared_lost_within_the_lease_and_rejoins(tmp_path):
+    result = run_with_faults(tmp_path, 2, 9.0, ["link-cut@2:r1:3"])
+    row = by_kind(result)["link-cut"]
+    assert row["left_plan_s"] is not None and row["left_plan_s"] <= LEASE, row
+    assert row["rejoined_plan_s"] is not None, "r1 never came back into the plan after the link healed"
+    assert result["clean_exit"], result["processes"]
+
+
+@pytest.mark.slow
+def test_odometry_drift_degrades_following_gracefully(tmp_path):
+    """r0's true wheel radius is 10 % larger than its config says (r1's carries only the world's own small
+    per-wheel error): r0's odometry under-reads every metre by 1 - 1/1.1, so its reported position lags its
+    true one by about 9 % of its net displacement, and the plan's goals land that far off for it."""
+    bias = 0.10
+    result = run_with_faults(tmp_path, 2, 25.0, [], wheel_bias={"r0": bias})
+    error, moved = result["odometry_error_m"], result["net_displacement_m"]
+    score = dict(zip(("r0", "r1"), result["following_score_per_robot"], strict=True))
+    print(
+        f"odometry error at the end (m): {error}; net displacement (m): {moved}; "
+        f"following score per robot (%): {score}, team {result['following_score']:.1f}, "
+        f"collisions {result['collision_kinds']}"
+    )
+    expected = bias / (1 + bias) * moved["r0"]
+    assert error["r0"] >= 0.5 * expected, "the biased wheel should make r0's odometry drift"
+    assert score["r0"] >= 80.0, score
