@@ -86,7 +86,7 @@ def _read(path: str | Path) -> dict:
             return tomllib.load(f)
     except FileNotFoundError as exc:
         raise ConfigError(f"config file not found: {path}") from exc
-    except tomllib.TOMLDecodeError as exc:
+    except ValueError as exc:  # TOMLDecodeError, non-UTF-8 bytes, integers past the 4300-digit limit
         raise ConfigError(f"{path}: invalid TOML: {exc}") from exc
 
 

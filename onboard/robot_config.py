@@ -100,7 +100,7 @@ def load_robot_config(path: str | Path | None, overrides: dict[str, Any] | None 
             data = tomllib.loads(path.read_text())
         except FileNotFoundError as exc:
             raise ConfigError(f"config file not found: {path}") from exc
-        except tomllib.TOMLDecodeError as exc:
+        except ValueError as exc:  # TOMLDecodeError, non-UTF-8 bytes, integers past the 4300-digit limit
             raise ConfigError(f"{path}: invalid TOML: {exc}") from exc
     for flag, value in (overrides or {}).items():
         if value is None:

@@ -44,7 +44,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         raise ScenarioError(f"no scenario {text!r}: not a file, and not one of {shipped_names()}")
     try:
         data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
+    except ValueError as exc:  # TOMLDecodeError, non-UTF-8 bytes, integers past the 4300-digit limit
         raise ScenarioError(f"{path}: invalid TOML: {exc}") from exc
     return parse_scenario(data, default_name=path.stem)
 
@@ -70,8 +70,8 @@ class _Table:
 
     def number(self, name: str, default: Any = ..., lo: float = -math.inf, hi: float = math.inf) -> float:
         value = self.get(name, default)
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-            raise ScenarioError(f"{self.key(name)}: expected a number, got {value!r}")
+        if not _finite_number(value):
+            raise ScenarioError(f"{self.key(name)}: expected a number, got {str(value)[:40]!r}")
         if not lo <= value <= hi:
             raise ScenarioError(f"{self.key(name)}: {value} is outside the allowed range [{lo}, {hi}]")
         return float(value)
@@ -98,13 +98,20 @@ class _Table:
             raise ScenarioError(f"unknown key(s) in [{self.where or 'top level'}]: {', '.join(unknown)}")
 
 
+def _finite_number(value: Any) -> bool:
+    # a TOML integer too large for a float makes math.isfinite raise OverflowError: reject it first
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return False
+    return (abs(value) < 1e300) if isinstance(value, int) else math.isfinite(value)
+
+
 def _vector(value: Any, n: int, key: str) -> tuple[float, ...]:
     if (
         not isinstance(value, list)
         or len(value) != n
-        or not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+        or not all(_finite_number(v) for v in value)
     ):
-        raise ScenarioError(f"{key}: expected {n} numbers, got {value!r}")
+        raise ScenarioError(f"{key}: expected {n} numbers, got {str(value)[:60]!r}")
     return tuple(float(v) for v in value)
 
 

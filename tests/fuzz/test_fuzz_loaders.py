@@ -144,19 +144,6 @@ def scratch():
         yield Path(d) / "config.toml"
 
 
-def utf8(raw: st.SearchStrategy[bytes]) -> st.SearchStrategy[bytes]:
-    """Keep the examples that are valid UTF-8 (a TOML file must be; see the xfails below for the rest)."""
-    return raw.filter(lambda b: _is_utf8(b))
-
-
-def _is_utf8(raw: bytes) -> bool:
-    try:
-        raw.decode("utf-8")
-    except UnicodeDecodeError:
-        return False
-    return True
-
-
 HUGE_INT = b"fleet = 1" + b"0" * 5000  # tomllib raises a bare ValueError past int()'s 4300-digit limit
 NOT_UTF8 = b"fleet = \"caf\xe9\"\n"  # Latin-1, as an editor on a misconfigured machine might save it
 config_files = st.one_of(st.binary(max_size=300), mutated_file(ROBOT_EXAMPLE), mutated_file(FLEET_EXAMPLE))
@@ -171,22 +158,17 @@ def test_load_toml_over_random_or_mutated_bytes_raises_only_config_error(scratch
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(utf8(st.one_of(st.text(max_size=200).map(str.encode), config_files)))
-def test_process_config_loaders_over_random_or_mutated_utf8_raise_only_config_error(scratch, raw):
+@given(st.one_of(st.text(max_size=200).map(str.encode), config_files, st.just(NOT_UTF8), st.just(HUGE_INT)))
+def test_process_config_loaders_over_random_or_mutated_bytes_raise_only_config_error(scratch, raw):
     scratch.write_bytes(raw)
     returns_or_raises_config_error(load_robot_config, scratch, expect=RobotConfig)
     returns_or_raises_config_error(load_coordinator_config, scratch, expect=CoordinatorConfig)
 
 
-TOML_BUG = "catches only TOMLDecodeError, so bytes that are not UTF-8 (UnicodeDecodeError) and integers of " \
-           "over 4300 digits (ValueError) escape; the fix is to catch ValueError, their common base, as " \
-           "msgs.config.load_toml does"
 bad_files = pytest.mark.parametrize("raw", [NOT_UTF8, HUGE_INT], ids=["not-utf8", "huge-int"])
 
 
 @bad_files
-@pytest.mark.xfail(raises=ValueError, strict=True,
-                   reason=f"onboard.robot_config.load_robot_config {TOML_BUG}")
 def test_robot_config_file_that_is_not_toml_raises_config_error(scratch, raw):
     scratch.write_bytes(raw)
     with pytest.raises(ConfigError):
@@ -194,7 +176,6 @@ def test_robot_config_file_that_is_not_toml_raises_config_error(scratch, raw):
 
 
 @bad_files
-@pytest.mark.xfail(raises=ValueError, strict=True, reason=f"fleet.fleet_config._read {TOML_BUG}")
 def test_coordinator_config_file_that_is_not_toml_raises_config_error(scratch, raw):
     scratch.write_bytes(raw)
     with pytest.raises(ConfigError):
@@ -203,17 +184,10 @@ def test_coordinator_config_file_that_is_not_toml_raises_config_error(scratch, r
 
 # -- scenarios -----------------------------------------------------------------------------------------------
 
-
-
-def small_numbers_only(table):
-    """Whether no integer in `table` is too large for a float (that case is the xfail below)."""
-    return all(not (isinstance(v, int) and abs(v) > 2**1000) for _, v in paths(table))
-
-
 @settings(max_examples=400, deadline=None)
 @given(st.data())
 def test_parse_scenario_over_mutated_shipped_scenarios_raises_only_scenario_or_config_error(data):
-    table = data.draw(mutated(data.draw(st.sampled_from(SCENARIO_BASES))).filter(small_numbers_only))
+    table = data.draw(mutated(data.draw(st.sampled_from(SCENARIO_BASES))))
     returns_or_raises_config_error(parse_scenario, table, expect=Scenario)
 
 
@@ -221,23 +195,17 @@ def test_parse_scenario_over_mutated_shipped_scenarios_raises_only_scenario_or_c
 @given(st.dictionaries(st.sampled_from(["name", "duration", "dt", "bounds", "shapes", "robots", "robot",
                                         "target", "pedestrians", "scripted_robots", "random_movers",
                                         "success", "other"]), toml_values, max_size=8)
-       .filter(small_numbers_only))
+       )
 def test_parse_scenario_over_random_tables_raises_only_scenario_or_config_error(table):
     returns_or_raises_config_error(parse_scenario, table, expect=Scenario)
 
 
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(utf8(st.one_of(st.binary(max_size=300), st.text(max_size=200).map(str.encode),
-                      *(mutated_file(p) for p in SCENARIOS))))
-def test_scenario_files_of_random_or_mutated_utf8_raise_only_scenario_error(scratch, raw):
+@given(st.one_of(st.binary(max_size=300), st.text(max_size=200).map(str.encode), st.just(NOT_UTF8),
+                 st.just(HUGE_INT), *(mutated_file(p) for p in SCENARIOS)))
+def test_scenario_files_of_random_or_mutated_bytes_raise_only_scenario_error(scratch, raw):
     scratch = scratch.with_name("scenario.toml")
     scratch.write_bytes(raw)
-    try:
-        table = tomllib.loads(raw.decode())
-    except ValueError:
-        table = {}
-    if not small_numbers_only(table):
-        return
     try:
         scenario = load_scenario(scratch)
     except ScenarioError:
@@ -249,8 +217,6 @@ def test_scenario_files_of_random_or_mutated_utf8_raise_only_scenario_error(scra
 
 
 @bad_files
-@pytest.mark.xfail(raises=ValueError, strict=True,
-                   reason=f"sim_hil.scenarios.loader.load_scenario {TOML_BUG}")
 def test_scenario_file_that_is_not_toml_raises_scenario_error(scratch, raw):
     scratch = scratch.with_name("scenario.toml")
     scratch.write_bytes(raw)
@@ -258,9 +224,6 @@ def test_scenario_file_that_is_not_toml_raises_scenario_error(scratch, raw):
         load_scenario(scratch)
 
 
-@pytest.mark.xfail(raises=OverflowError, strict=True,
-                   reason="sim_hil.scenarios.loader._Table.number calls math.isfinite on a TOML integer too "
-                          "large for a float; the fix is the size check msgs.config._coerce makes")
 def test_scenario_number_too_large_for_a_float_raises_scenario_error():
     table = tomllib.loads(SCENARIO_BASES[0])
     table["duration"] = 10**400
