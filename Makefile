@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench soak clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -21,6 +21,11 @@ $(STAMP): $(BIN)/python pyproject.toml
 DEMO_ARGS ?= --scenario crowd --robots 3 --duration 60 --out out/demo
 demo: $(STAMP)
 	$(BIN)/follow-sim run $(DEMO_ARGS)
+
+# Not in CI: 30 min of the demo fleet; memory of every process after 5 min vs at the end, tracebacks in the logs.
+SOAK_ARGS ?= --scenario crowd --robots 3 --duration 1800 --soak-warmup 300 --no-record --out out/soak
+soak: $(STAMP)
+	$(BIN)/follow-sim run $(SOAK_ARGS)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

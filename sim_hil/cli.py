@@ -127,7 +127,7 @@ def _run(args: argparse.Namespace) -> int:
     cfg = SilConfig(scenario=args.scenario, robots=args.robots, seed=args.seed, out=Path(args.out),
                     model="auto" if args.model is None else args.model, world_hz=args.world_hz,
                     fleet_mode=args.mode, record_mcap=not args.no_record, faults=tuple(args.fault),
-                    wheel_bias=dict(args.wheel_bias))
+                    wheel_bias=dict(args.wheel_bias), soak_warmup=args.soak_warmup)
 
     def progress(text: str) -> None:
         print(f"[follow-sim run] {text}", file=sys.stderr, flush=True)
@@ -157,6 +157,8 @@ def add_run(sub) -> None:
                    help="inject a fault T s into the run (repeatable; kinds and figures: docs/faults.md)")
     p.add_argument("--wheel-bias", type=_wheel_bias, action="append", default=[], metavar="ROBOT=FRACTION",
                    help="that robot's true wheel radius is (1 + FRACTION) x the nominal: odometry drift")
+    p.add_argument("--soak-warmup", type=float, default=None, metavar="S",
+                   help="soak figures: each process's memory after S s and at the end; tracebacks in logs")
     p.set_defaults(func=_run)
 
 

@@ -38,6 +38,7 @@ from sim_hil.scenarios import Scenario, load_scenario
 from sim_hil.sil.faults import Fault, FaultClock, fault_figures
 from sim_hil.sil.link_proxy import LinkProxy
 from sim_hil.sil.rig import RobotRig, ScanSource, WheelGeometry
+from sim_hil.sil.soak import memory_growth, rss_kb, tracebacks
 from sim_hil.sil.supervisor import Supervisor
 from sim_hil.sil.toml_out import dumps
 from sim_hil.sil.world_runner import WorldRunner
@@ -68,6 +69,7 @@ class SilConfig:
     robot_overrides: dict[str, Any] = field(default_factory=dict)  # extra [core] keys for every robot
     faults: tuple[Fault, ...] = ()  # sim_hil.sil.faults; each robot-join adds a dormant robot to the world
     wheel_bias: dict[str, float] = field(default_factory=dict)  # robot id -> true/nominal wheel radius - 1
+    soak_warmup: float | None = None  # s: sample each process's memory then and at the end (sil.soak)
 
 
 def free_port() -> int:
@@ -277,6 +279,8 @@ class SilRun:
             "lidar_mount": [m.x, m.y, m.theta],
             "model_path": self.model,
             "odometry": {"wheel_radius": spec.wheel_radius, "track_width": spec.track_width},
+            # the robots are set up for the target they follow, as they are told where it starts
+            "tracker": {"target_radius": self.scenario.target.radius},
             **self.cfg.robot_overrides,
         }
         return {
@@ -489,6 +493,7 @@ class SilRun:
                 if name not in self.killed
             ),
             "faults": fault_figures(self, self.fault_clock.applied),
+            "target_hidden_longest_s": round(self.runner.longest_unseen(), 2),
             "odometry_error_m": odometry_error,
             "net_displacement_m": {
                 rid: round(float(np.hypot(*(rec.robots[-1, i, :2] - rec.robots[0, i, :2]))), 3)
@@ -507,6 +512,12 @@ class SilRun:
             "plot": str(png),
             "mcap": str(self.mcap) if self.mcap is not None and self.mcap.exists() else None,
         }
+
+    def rss(self) -> dict[str, int | None]:
+        """Resident memory (kB) of every child process and of this harness."""
+        out = {name: rss_kb(c.proc.pid) if c.alive else None for name, c in self.supervisor.children.items()}
+        out["harness"] = rss_kb(os.getpid())
+        return out
 
     def odometry_error(self) -> dict[str, float]:
         """Per robot with a report: distance (m) between the pose it last reported (fleet frame, from its
@@ -561,8 +572,30 @@ def run_sil(cfg: SilConfig, duration: float, progress=None) -> dict[str, Any]:
         with SilRun(cfg) as sil:
             if progress is not None:
                 progress(f"ready: {len(sil.ids)} robots, run folder {sil.run_dir}")
-            sil.run_for(duration, progress)
-            return sil.finish()
+            if cfg.soak_warmup is None:
+                sil.run_for(duration, progress)
+                return sil.finish()
+            warmup = min(cfg.soak_warmup, duration)
+            sil.run_for(warmup, progress)
+            warm = sil.rss()
+            sil.run_for(duration - warmup, progress)
+            end = sil.rss()
+            result = sil.finish()
+            growth = memory_growth(warm, end)
+            result["soak"] = {
+                "warmup_s": warmup,
+                "memory": growth,
+                "max_growth_pct_processes": max(
+                    (
+                        g["growth_pct"]
+                        for n, g in growth.items()
+                        if n != "harness" and g["growth_pct"] is not None
+                    ),
+                    default=None,
+                ),
+                "tracebacks": tracebacks(sil.run_dir),
+            }
+            return result
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)

@@ -50,6 +50,8 @@ class WorldRunner:
         self.steps = 0
         self.contact_steps = 0  # recorded steps in which some robot touched something
         self.contacts: list[Contact] = []  # recorded contact onsets
+        # (monotonic time, world time, seen): each change of "some robot has a clear line to the target"
+        self.target_sight: list[tuple[float, float, bool]] = []
         self._touching: set[tuple[int, str]] = set()
         self._stop = threading.Event()
         self._recording = threading.Event()
@@ -86,6 +88,7 @@ class WorldRunner:
                 self.recorder.add(self.world, info)
                 self.contact_steps += bool(info.kinds.any())
                 self._log_contacts(info.collision_kinds, before, commands)
+                self._log_sight()
             self._publish_sensors()
         self.steps += 1
 
@@ -111,6 +114,25 @@ class WorldRunner:
                 "other_closing=%.2f", c.t, i, kind, c.v, c.v_cmd, c.robot_closing, c.other_closing
             )
         self._touching = touching
+
+    def _log_sight(self) -> None:
+        w = self.world
+        target = w.target_pose[:2]
+        seen = any(w.line_of_sight(p[:2], target) for p in w.robot_poses)
+        if not self.target_sight or self.target_sight[-1][2] != seen:
+            self.target_sight.append((time.monotonic(), w.time, seen))
+
+    def longest_unseen(self) -> float:
+        """The longest recorded stretch (world seconds) in which no robot had a clear line to the target."""
+        longest, since = 0.0, None
+        for _, t, seen in self.target_sight:
+            if not seen and since is None:
+                since = t
+            elif seen and since is not None:
+                longest, since = max(longest, t - since), None
+        if since is not None:
+            longest = max(longest, self.world.time - since)
+        return longest
 
     def _run(self) -> None:
         dt = self.world.dt
