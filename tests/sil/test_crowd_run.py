@@ -12,8 +12,8 @@ import pytest
 
 MIN_FOLLOWING_SCORE = 80.0  # percent, issue 8
 XFAIL = (
-    "sim_hil.world's crowd lets pedestrians walk into robots: robots are only a social-force repulsion to them, "
-    "not solid (batch.py _step_crowd: solid=movers only); measured over 4 runs: 0, 1, 2 and 4 pedestrian "
+    "sim_hil.world's crowd lets pedestrians walk into robots: robots are only a social-force repulsion "
+    "to them, not solid (batch.py _step_crowd: solid=movers only); measured over 4 runs: 0, 1, 2 and 4 pedestrian "
     "contacts per 30 s, half with the robot standing still (v = 0), the rest with the robot at <= 0.4 m/s "
     "while the pedestrian closed at 0.6 m/s; see result['contacts']"
 )
@@ -43,7 +43,14 @@ def test_three_robots_follow_through_the_crowd(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads(proc.stdout.strip().splitlines()[-1])
-    shown = ("following_score", "avg_obstacle_distance_m", "collisions", "contacts", "plans_received", "processes")
+    shown = (
+        "following_score",
+        "avg_obstacle_distance_m",
+        "collisions",
+        "contacts",
+        "plans_received",
+        "processes",
+    )
     print("\n" + json.dumps({k: result[k] for k in shown}))
     assert set(result["processes"]) == {"coordinator", "r0", "r1", "r2"}
     for name, p in result["processes"].items():
