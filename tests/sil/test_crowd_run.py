@@ -13,9 +13,9 @@ import pytest
 MIN_FOLLOWING_SCORE = 80.0  # percent, issue 8
 XFAIL = (
     "sim_hil.world's crowd lets pedestrians walk into robots: robots are only a social-force repulsion "
-    "to them, not solid (batch.py _step_crowd: solid=movers only); measured over 4 runs: 0, 1, 2 and 4 "
-    "pedestrian contacts per 30 s, half with the robot standing still (v = 0), the rest with the robot at <= 0.4 m/s "
-    "while the pedestrian closed at 0.6 m/s; see result['contacts']"
+    "to them, not solid (batch.py _step_crowd: solid=movers only). Measured over 4 runs: 0, 1, 2 and 4 "
+    "pedestrian contacts per 30 s, all with pedestrians; of those logged with speeds, 2 with the robot "
+    "standing (v = 0) and 3 with it at 0.04-0.21 m/s; see result['contacts']"
 )
 
 
