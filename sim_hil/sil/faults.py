@@ -54,7 +54,10 @@ class Fault:
     duration: float = 2.0
 
     def __str__(self) -> str:
-        return f"{self.kind}@{self.at:g}" + (f":{self.robot}" if self.robot else "") + f":{self.duration:g}"
+        lasting = self.kind in _CLEARED
+        return f"{self.kind}@{self.at:g}" + (f":{self.robot}" if self.robot else "") + (
+            f":{self.duration:g}" if lasting else ""
+        )
 
 
 def parse_fault(text: str) -> Fault:

@@ -58,11 +58,12 @@ class WorldDrivenPair(OdrivePair):
         return out
 
     def _log_drive(self, now: float) -> None:
-        for node in self._driving:
-            v = self.commanded(node)
-            if v != self._driving[node]:
-                self._driving[node] = v
-                with self._lock:
+        # Runs every emulator tick (2 ms) on each robot's pair: one lock, no calls, to keep the GIL free.
+        with self._lock:
+            for node, a in self.axes.items():
+                v = a.input_vel if a.state == CLOSED_LOOP and a.control_mode == 2 else 0.0
+                if v != self._driving[node]:
+                    self._driving[node] = v
                     self.drive.append(VelocityCommand(now, node, v))
 
     def drive_at(self, t: float) -> dict[int, float]:

@@ -437,10 +437,10 @@ class SilRun:
         assert self.runner is not None
         self.fault_clock.stop()
         self.runner.stop()
-        odometry_error = self.odometry_error()
+        rec = self.runner.recorder.record()
+        odometry = self.odometry_error(rec.robots[0])
         self.final_status = {rid: self.status(rid) for rid in self.ids if rid not in self.dormant}
         processes = self.stop_processes()
-        rec = self.runner.recorder.record()
         sc = self.scenario
         m = episode_metrics(
             rec,
@@ -494,7 +494,7 @@ class SilRun:
             ),
             "faults": fault_figures(self, self.fault_clock.applied),
             "target_hidden_longest_s": round(self.runner.longest_unseen(), 2),
-            "odometry_error_m": odometry_error,
+            "odometry": odometry,
             "net_displacement_m": {
                 rid: round(float(np.hypot(*(rec.robots[-1, i, :2] - rec.robots[0, i, :2]))), 3)
                 for i, rid in enumerate(self.ids)
@@ -519,15 +519,23 @@ class SilRun:
         out["harness"] = rss_kb(os.getpid())
         return out
 
-    def odometry_error(self) -> dict[str, float]:
-        """Per robot with a report: distance (m) between the pose it last reported (fleet frame, from its
-        odometry) and its true pose in the world now (at most one cycle's motion apart)."""
+    def odometry_error(self, start: np.ndarray) -> dict[str, dict[str, float]]:
+        """Per robot with a report, from the pose it last reported (fleet frame, from its odometry) and its
+        true pose in the world now (at most one cycle's motion apart): `error_m`, the distance between them,
+        and `scale`, its reported displacement from `start` (R, 3) over its true one (a wheel radius error
+        shows here alone: heading drift bends the path but hardly changes that length)."""
         poses = self.world.robot_poses
         out = {}
         for i, rid in enumerate(self.ids):
             rep = self.tap.report(rid)
-            if rep is not None:
-                out[rid] = round(float(np.hypot(rep.pose.x - poses[i, 0], rep.pose.y - poses[i, 1])), 3)
+            if rep is None:
+                continue
+            said = np.array([rep.pose.x, rep.pose.y])
+            true = np.hypot(*(poses[i, :2] - start[i, :2]))
+            out[rid] = {
+                "error_m": round(float(np.hypot(*(said - poses[i, :2]))), 3),
+                "scale": round(float(np.hypot(*(said - start[i, :2])) / true), 3) if true > 0.5 else None,
+            }
         return out
 
     def stop_processes(self) -> dict[str, dict[str, Any]]:

@@ -19,6 +19,7 @@ SCAN_PERIOD = 0.1  # s: the LD06 at 10 Hz
 LIDAR_STOP_BOUND = 3 * SCAN_PERIOD  # issue 9: wheels at zero within 3 scan periods
 FALLBACK_BOUND = 0.5  # s after the plan goes stale, issue 9
 LEASE = 2.0  # s: the coordinator's robot_lease
+GRACEFUL_POINTS = 15.0  # following-score points a 10 % wheel-radius error may cost against a true robot
 
 
 def run_with_faults(tmp_path, robots: int, duration: float, faults: list[str], **kw) -> dict:
@@ -113,18 +114,19 @@ def test_zenoh_link_cut_robot_declared_lost_within_the_lease_and_rejoins(tmp_pat
 
 @pytest.mark.slow
 def test_odometry_drift_degrades_following_gracefully(tmp_path):
-    """r0's true wheel radius is 10 % larger than its config says (r1's carries only the world's own small
-    per-wheel error): r0's odometry under-reads every metre by 1 - 1/1.1, so its reported position lags its
-    true one by about 9 % of its net displacement, and the plan's goals land that far off for it."""
+    """r0's true wheel radius is 10 % larger than its config says; r1's carries only the world's own small
+    per-wheel error. r0's odometry under-reads every metre: its reported displacement is 1/1.1 of its true
+    one, and the plan's goals land off by that much for it."""
     bias = 0.10
     result = run_with_faults(tmp_path, 2, 25.0, [], wheel_bias={"r0": bias})
-    error, moved = result["odometry_error_m"], result["net_displacement_m"]
+    odo = result["odometry"]
     score = dict(zip(("r0", "r1"), result["following_score_per_robot"], strict=True))
     print(
-        f"odometry error at the end (m): {error}; net displacement (m): {moved}; "
-        f"following score per robot (%): {score}, team {result['following_score']:.1f}, "
-        f"collisions {result['collision_kinds']}"
+        f"odometry (end of run): {odo}; following score per robot (%): {score}, "
+        f"team {result['following_score']:.1f}, collisions {result['collision_kinds']}"
     )
-    expected = bias / (1 + bias) * moved["r0"]
-    assert error["r0"] >= 0.5 * expected, "the biased wheel should make r0's odometry drift"
-    assert score["r0"] >= 80.0, score
+    assert odo["r0"]["scale"] == pytest.approx(1 / (1 + bias), abs=0.04), odo
+    assert odo["r1"]["scale"] == pytest.approx(1.0, abs=0.04), odo
+    # Graceful: the drifting robot follows about as well as the one with true odometry in the same crowd
+    # (an absolute bound would judge the crowd: the unbiased robot alone scored 80.6 % to 100 % over runs).
+    assert score["r0"] >= score["r1"] - GRACEFUL_POINTS, score
