@@ -118,6 +118,7 @@ class Wiretap:
         self.reports: dict[str, RobotReport] = {}
         self.changes: list[ReportChange] = []
         self.plans: list[tuple[float, FormationPlan]] = []  # (monotonic arrival, plan)
+        self.path_m: dict[str, float] = {}  # per robot: length of the path its reported poses trace
         self._subs = [
             TypedSubscriber(session, keys.all_reports(FLEET), RobotReport, self._on_report),
             TypedSubscriber(session, keys.plan(FLEET), FormationPlan, self._on_plan),
@@ -127,6 +128,9 @@ class Wiretap:
         now = time.monotonic()
         with self._lock:
             last = self.reports.get(report.robot_id)
+            if last is not None:
+                step = math.hypot(report.pose.x - last.pose.x, report.pose.y - last.pose.y)
+                self.path_m[report.robot_id] = self.path_m.get(report.robot_id, 0.0) + step
             if last is None or (last.mode, last.faults) != (report.mode, report.faults):
                 self.changes.append(
                     ReportChange(now, report.stamp, report.robot_id, report.mode, tuple(report.faults))
@@ -438,7 +442,7 @@ class SilRun:
         self.fault_clock.stop()
         self.runner.stop()
         rec = self.runner.recorder.record()
-        odometry = self.odometry_error(rec.robots[0])
+        odometry = self.odometry_error(rec.robots)
         self.final_status = {rid: self.status(rid) for rid in self.ids if rid not in self.dormant}
         processes = self.stop_processes()
         sc = self.scenario
@@ -519,22 +523,22 @@ class SilRun:
         out["harness"] = rss_kb(os.getpid())
         return out
 
-    def odometry_error(self, start: np.ndarray) -> dict[str, dict[str, float]]:
-        """Per robot with a report, from the pose it last reported (fleet frame, from its odometry) and its
-        true pose in the world now (at most one cycle's motion apart): `error_m`, the distance between them,
-        and `scale`, its reported displacement from `start` (R, 3) over its true one (a wheel radius error
-        shows here alone: heading drift bends the path but hardly changes that length)."""
+    def odometry_error(self, trajectory: np.ndarray) -> dict[str, dict[str, float | None]]:
+        """Per robot with a report: `error_m`, the distance between the pose it last reported (fleet frame,
+        from its odometry) and its true pose now (at most one cycle's motion apart), and `scale`, the length
+        of the path its reports trace over the length of its true path (`trajectory` (T, R, 3)): a wheel
+        radius error shows there alone, as 1 / (true radius / nominal); slip and noise average out."""
         poses = self.world.robot_poses
+        true_len = np.hypot(*np.diff(trajectory[:, :, :2], axis=0).transpose(2, 0, 1)).sum(axis=0)
         out = {}
         for i, rid in enumerate(self.ids):
             rep = self.tap.report(rid)
             if rep is None:
                 continue
-            said = np.array([rep.pose.x, rep.pose.y])
-            true = np.hypot(*(poses[i, :2] - start[i, :2]))
+            said = self.tap.path_m.get(rid, 0.0)
             out[rid] = {
-                "error_m": round(float(np.hypot(*(said - poses[i, :2]))), 3),
-                "scale": round(float(np.hypot(*(said - start[i, :2])) / true), 3) if true > 0.5 else None,
+                "error_m": round(float(np.hypot(rep.pose.x - poses[i, 0], rep.pose.y - poses[i, 1])), 3),
+                "scale": round(said / float(true_len[i]), 3) if true_len[i] > 0.5 else None,
             }
         return out
 
