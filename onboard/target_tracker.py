@@ -7,6 +7,13 @@ side, so the centroid lies about (pi/4) * radius short of the centre), and updat
 Mahalanobis distance d^2 = y^T S^-1 y inside the chi-square gate. No candidate in the gate: the track coasts
 (OCCLUDED, covariance growing with Q) and after `lost_timeout` it is LOST. The fleet's fused estimate and an
 optional beacon enter as further position measurements with their own covariance.
+
+Identity: the other target-sized objects around the track (pedestrians, robots) get tracks of their own
+(`onboard.distractors`), and every scan the target and they share the candidates out by least d^2 (greedy
+global nearest neighbour). An object that was ever seen in the same scan as the target is certainly not the
+target, and competes with it on equal terms, so a pedestrian who walks on beside the hidden target keeps its
+own identity instead of taking the target's; an object first seen while the target was hidden may be the
+target coming back, and only gets what the target's gate leaves.
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ from filterpy.kalman import KalmanFilter
 from msgs.config import param
 from msgs.messages import TargetEstimate, TargetStatus
 from onboard.clusters import Cluster
+from onboard.distractors import Distractors
 
 
 @dataclass(frozen=True)
@@ -59,6 +67,13 @@ class TrackerConfig:
         hi=2.0,
     )
     max_speed: float = param(2.0, "velocity estimates are clipped to this speed", "m/s", lo=0.1, hi=20.0)
+    distractor_margin: float = param(
+        1.0,
+        "other target-sized objects are tracked this far beyond the reach of the target's gate",
+        "m",
+        lo=0.0,
+        hi=10.0,
+    )
 
 
 def circle_center(points: np.ndarray, radius: float, sensor: np.ndarray, iterations: int = 5) -> np.ndarray:
@@ -136,6 +151,9 @@ class TargetTracker:
         self.last_seen = -math.inf
         self.hint: np.ndarray | None = None
         self.last_distance2: float | None = None  # Mahalanobis d^2 of the last accepted lidar measurement
+        self.distractors = Distractors(
+            cfg.measurement_std, cfg.accel_std, cfg.init_speed_std, cfg.lost_timeout
+        )
 
     @property
     def active(self) -> bool:
@@ -145,6 +163,7 @@ class TargetTracker:
         """Forget the track; the next scan initialises it on the candidate nearest `hint` (odom frame)."""
         self.kf = None
         self.hint = np.asarray(hint, dtype=np.float64).reshape(2)
+        self.distractors.clear()
 
     def _start(self, z: np.ndarray, stamp: float) -> None:
         kf = KalmanFilter(dim_x=4, dim_z=2)
@@ -192,8 +211,10 @@ class TargetTracker:
             return np.zeros((0, 2))
         for k in clusters:
             pts = k.points
-            # only clusters that could pass the gate are worth a fit (a scan holds tens of clusters)
-            if np.hypot(*(pts - ref).T).min() > c.target_radius + reach:
+            # only clusters that could pass the gate, or be confused with the target soon, are worth a fit (a
+            # scan holds tens of clusters)
+            near = np.hypot(*(pts - ref).T).min() - c.target_radius
+            if near > reach + (c.distractor_margin if pred is not None else 0.0):
                 continue
             sized = len(pts) >= c.min_points and c.min_width <= k.width <= c.max_width
             centre = circle_center(pts, c.target_radius, sensor) if sized else None
@@ -202,7 +223,7 @@ class TargetTracker:
                 if len(pts) < 6 or abs(free_radius(pts, centre) - c.target_radius) <= c.radius_tolerance:
                     out.append(centre)
                 continue
-            if pred is None:
+            if pred is None or near > reach:
                 continue
             centre, _ = robust_circle(pts, c.target_radius, pred, 3.0 * c.measurement_std)
             arc = pts[np.abs(np.hypot(*(pts - centre).T) - c.target_radius) <= 3.0 * c.measurement_std]
@@ -212,7 +233,7 @@ class TargetTracker:
                 and (len(arc) < 6 or abs(free_radius(arc, centre) - c.target_radius) <= c.radius_tolerance)
             ):
                 out.append(centre)
-        return np.array(out).reshape(-1, 2)
+        return _one_per_body(np.array(out).reshape(-1, 2), c.target_radius)
 
     def _occluders(self, cands: np.ndarray, sensor: np.ndarray) -> np.ndarray:
         """(M,) True for candidates standing between the sensor and the predicted target, covering it: the
@@ -231,7 +252,8 @@ class TargetTracker:
 
     def step(self, clusters: list[Cluster], sensor: np.ndarray, stamp: float) -> TargetEstimate | None:
         """One scan: clusters and the lidar position, both in the odom frame, at the scan's stamp."""
-        cands = self.candidates(clusters, np.asarray(sensor, dtype=np.float64))
+        sensor = np.asarray(sensor, dtype=np.float64)
+        cands = self.candidates(clusters, sensor)
         self.last_distance2 = None
         if self.kf is None:
             if self.hint is not None and len(cands):
@@ -239,19 +261,33 @@ class TargetTracker:
                 k = int(np.argmin(d))
                 if d[k] <= self.cfg.designate_radius:
                     self._start(cands[k], stamp)
+                    self.distractors.predict(stamp)
+                    self.distractors.spawn(np.delete(cands, k, axis=0), stamp, with_target=True)
             return self.estimate(stamp)
         self.predict(stamp)
-        cands = cands[~self._occluders(cands, np.asarray(sensor, dtype=np.float64))]
-        if len(cands):
-            r = self.kf.R
-            d2 = np.array([self.mahalanobis2(z, r) for z in cands])
-            jump = np.hypot(*(cands - self.kf.x[:2]).T)
-            d2[jump > self.cfg.max_jump] = np.inf
-            k = int(np.argmin(d2))
-            if d2[k] <= self.cfg.gate_chi2:
-                self._update(cands[k], r)
-                self.last_seen = stamp
-                self.last_distance2 = float(d2[k])
+        self.distractors.predict(stamp)
+        r = self.kf.R
+        d2 = np.array([self.mahalanobis2(z, r) for z in cands]).reshape(-1)
+        d2[np.hypot(*(cands - self.kf.x[:2]).T) > self.cfg.max_jump] = np.inf
+        d2[self._occluders(cands, sensor)] = np.inf
+        d2[d2 > self.cfg.gate_chi2] = np.inf
+        others = self.distractors.mahalanobis2(cands)
+        others[others > self.cfg.gate_chi2] = np.inf
+        taken = _share_out(np.vstack([d2[None], others]), np.append(True, self.distractors.coexisted))
+        seen = taken[0] >= 0
+        if seen:
+            k = int(taken[0])
+            self._update(cands[k], r)
+            self.last_seen = stamp
+            self.last_distance2 = float(d2[k])
+        tracks = np.flatnonzero(taken[1:] >= 0)
+        self.distractors.update(tracks, cands[taken[1:][tracks]], stamp, with_target=seen)
+        free = np.ones(len(cands), dtype=bool)
+        free[taken[taken >= 0]] = False
+        self.distractors.spawn(cands[free], stamp, with_target=seen)
+        # a track on the very spot of the target is the target (one first seen while it was hidden)
+        apart = np.hypot(*(self.distractors.x[:, :2] - self.kf.x[:2]).T) > self.cfg.target_radius
+        self.distractors.prune(stamp, apart if seen else None)
         return self.estimate(stamp)
 
     def update_external(self, z: np.ndarray, r: np.ndarray, stamp: float) -> bool:
@@ -292,3 +328,34 @@ class TargetTracker:
         return TargetEstimate(
             now, float(x[0]), float(x[1]), float(x[2]), float(x[3]), p, self.status(now), "odom"
         )
+
+
+def _one_per_body(centres: np.ndarray, radius: float) -> np.ndarray:
+    """Merge (mean) centres closer than `radius`: two bodies of that radius are at least 2 radius apart, so
+    these are one body whose arc a dropped return or a range jump cut into two clusters."""
+    out: list[list[np.ndarray]] = []
+    for c in centres:
+        for group in out:
+            if np.hypot(*(c - group[0])) < radius:
+                group.append(c)
+                break
+        else:
+            out.append([c])
+    return np.array([np.mean(g, axis=0) for g in out]).reshape(-1, 2)
+
+
+def _share_out(cost: np.ndarray, first: np.ndarray) -> np.ndarray:
+    """Greedy global nearest neighbour: (T, M) d^2 of M candidates from T tracks (inf: outside the gate), and
+    (T,) whether a track is in the first tier. Pairs are taken by least d^2, the first tier's before the
+    rest's, each track and candidate at most once. Returns (T,) the candidate each track took, or -1."""
+    n_tracks, m = cost.shape
+    taken = np.full(n_tracks, -1)
+    if not m:
+        return taken
+    tier = np.repeat(np.where(first, 0, 1), m)
+    used = np.zeros(m, dtype=bool)
+    for idx in np.lexsort((cost.ravel(), tier)):
+        i, j = divmod(int(idx), m)
+        if np.isfinite(cost[i, j]) and taken[i] < 0 and not used[j]:
+            taken[i], used[j] = j, True
+    return taken

@@ -261,13 +261,15 @@ class BatchWorld:
         )
         old_poses = self.robot_poses
         poses = integrate_arc(old_poses, vel, dt)
-        self._step_encoders(vel)
         self._step_movers()
         self._step_crowd(poses)
         kinds = self._collisions(poses)
         collided = kinds.any(axis=-1)
         poses[collided] = old_poses[collided]
         vel[collided] = 0.0
+        # The wheels of a robot put back turned no ground: they measure the motion the robot made (a blocked
+        # robot's motors stall), plus the modelled slip and noise, not a drive that never happened.
+        self._step_encoders(vel)
         self.robot_poses, self.robot_velocities = poses, vel
         self.time += dt
         self.step_count += 1

@@ -67,6 +67,31 @@ def test_a_pedestrian_far_from_the_prediction_is_not_taken_for_the_target():
     assert est.status is TargetStatus.OCCLUDED and abs(est.y) < 0.05
 
 
+def test_a_pedestrian_seen_beside_the_target_keeps_its_identity_while_the_target_is_hidden():
+    trk = TargetTracker(CFG)
+    trk.designate(np.array([3.0, 0.0]))
+    for k in range(10):  # both in view: the pedestrian 0.75 m away is known not to be the target
+        trk.step([arc([3.0, 0.0]), arc([3.0, 0.75])], SENSOR, 0.1 * k)
+    for k in range(10, 25):  # the target is hidden for 1.5 s; its gate grows past the pedestrian
+        est = trk.step([arc([3.0, 0.75])], SENSOR, 0.1 * k)
+        assert est.status is TargetStatus.OCCLUDED and abs(est.y) < 0.05
+    est = trk.step([arc([3.05, 0.1]), arc([3.0, 0.75])], SENSOR, 2.5)  # and comes back
+    assert est.status is TargetStatus.TRACKING and np.hypot(est.x - 3.05, est.y - 0.1) < 0.05
+
+
+def test_a_body_cut_in_two_clusters_by_a_dropped_return_is_one_candidate():
+    whole = arc([2.0, 1.0], n=14)
+    halves = [
+        Cluster(p, p.mean(axis=0), float(np.linalg.norm(p[-1] - p[0])), 0, len(p) - 1)
+        for p in (whole.points[:7], whole.points[8:])
+    ]
+    trk = TargetTracker(CFG)
+    trk.designate(np.array([2.0, 1.0]))
+    cands = trk.candidates(halves, SENSOR)
+    assert cands.shape == (1, 2)
+    np.testing.assert_allclose(cands[0], [2.0, 1.0], atol=0.01)
+
+
 def test_an_object_of_another_size_is_not_the_target():
     trk = TargetTracker(CFG)
     trk.designate(np.array([2.0, 0.0]))
@@ -139,17 +164,8 @@ def _judge(err, visible, dt=0.1):
     return ok, lengths
 
 
-CROSSING_OVERLAP = (
-    "in `crossing` the scripted robots drive through the target (centre distance 0.22 m, less than "
-    "the 0.45 m sum of radii, seed 1 at t = 11.8 s); two overlapping bodies are one lidar segment "
-    "and the track can follow the robot: measured RMSE 0.36 m (5 x 15 s)"
-)
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "name", [pytest.param("crossing", marks=pytest.mark.xfail(reason=CROSSING_OVERLAP, strict=True)), "crowd"]
-)
+@pytest.mark.parametrize("name", ["crossing", "crowd"])
 def test_track_rmse_while_visible(sim, name):
     errs = []
     for seed in range(5):
@@ -161,11 +177,6 @@ def test_track_rmse_while_visible(sim, name):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="measured 84 % of 50 episodes (25 crossing + 25 crowd, 15 s, 40 occlusions up to 2.2 s): "
-    + CROSSING_OVERLAP.split(";")[0],
-    strict=True,
-)
 def test_reacquires_after_occlusion_and_keeps_identity_in_95_percent_of_50_episodes(sim):
     results, occlusions = [], []
     for seed in range(50):

@@ -183,6 +183,15 @@ def test_ideal_encoders_reproduce_the_true_path_and_noisy_ones_drift():
     assert 1e-3 < drift < 0.5  # a few cm over ~5 m: drifts, as a real robot's does
 
 
+def test_wheels_of_a_robot_held_at_a_wall_count_no_drive_that_did_not_happen():
+    # Driving on into the wall at x = 2 for 4 s: put back every step it collides, and its ideal encoders
+    # must say so, or odometry would run away from a robot that stands still.
+    w = World(scene(), seed=0, robot_spec=EXACT)
+    est, truth = odometry(w, 70, [0.7, 0.0])
+    assert truth[0] < 1.8 + 1e-9  # it did reach the wall
+    assert np.linalg.norm(est - truth) < 1e-3
+
+
 def test_pedestrians_and_target_never_overlap_each_other_or_walls():
     w = World(load_scenario("crowd"), seed=2)
     for _ in range(200):

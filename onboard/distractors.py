@@ -1,0 +1,85 @@
+"""Distractors: the target-sized objects seen around the target that are not the target (pedestrians, other
+robots), each with its own constant-velocity Kalman track, so that the target tracker can tell which object a
+candidate belongs to.
+
+The filter is the target's (same F, Q, R: a white-noise-acceleration model), vectorised over the N tracks in
+plain numpy instead of N filterpy objects: the onboard cycle has 2 ms for everything, and with 2-D position
+measurements the update is a closed-form 2 x 2 inverse. A track remembers whether it was ever seen in the
+same scan as the target (`coexisted`): such an object is certainly not the target, whatever it does later.
+
+Shapes: x (N, 4) as [x, y, vx, vy], P (N, 4, 4); candidates (M, 2).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from filterpy.common import Q_discrete_white_noise
+
+
+def _inv2(s: np.ndarray) -> np.ndarray:
+    """(..., 2, 2) symmetric positive definite -> inverse, closed form."""
+    a, b, d = s[..., 0, 0], s[..., 0, 1], s[..., 1, 1]
+    det = a * d - b * b
+    return np.stack([np.stack([d, -b], -1), np.stack([-b, a], -1)], -2) / det[..., None, None]
+
+
+class Distractors:
+    def __init__(self, measurement_std: float, accel_std: float, init_speed_std: float, timeout: float):
+        self.r = np.eye(2) * measurement_std**2
+        self.p0 = np.diag([measurement_std**2] * 2 + [init_speed_std**2] * 2)
+        self.accel_var = accel_std**2
+        self.timeout = timeout
+        self.clear()
+
+    def clear(self) -> None:
+        self.x = np.zeros((0, 4))
+        self.P = np.zeros((0, 4, 4))
+        self.seen = np.zeros(0)
+        self.coexisted = np.zeros(0, dtype=bool)
+        self.t = -np.inf
+
+    def __len__(self) -> int:
+        return len(self.x)
+
+    def predict(self, stamp: float) -> None:
+        dt = stamp - self.t
+        if len(self.x) and dt > 0:
+            f = np.eye(4)
+            f[0, 2] = f[1, 3] = dt
+            q = Q_discrete_white_noise(2, dt, self.accel_var, block_size=2, order_by_dim=False)
+            self.x = self.x @ f.T
+            self.P = f @ self.P @ f.T + q
+        self.t = max(self.t, stamp)
+
+    def mahalanobis2(self, cands: np.ndarray) -> np.ndarray:
+        """(N, M) d^2 of each candidate from each track's predicted position."""
+        y = cands[None, :, :] - self.x[:, None, :2]
+        s_inv = _inv2(self.P[:, :2, :2] + self.r)
+        return np.einsum("nmi,nij,nmj->nm", y, s_inv, y)
+
+    def update(self, tracks: np.ndarray, z: np.ndarray, stamp: float, with_target: bool) -> None:
+        """Tracks (k,) take the measurements z (k, 2); `with_target`: the target was measured in this scan."""
+        if not len(tracks):
+            return
+        p = self.P[tracks]
+        k_gain = p[:, :, :2] @ _inv2(p[:, :2, :2] + self.r)  # (k, 4, 2) = P H^T S^-1
+        self.x[tracks] += np.einsum("kij,kj->ki", k_gain, z - self.x[tracks, :2])
+        p = p - k_gain @ p[:, :2, :]  # (I - K H) P
+        self.P[tracks] = 0.5 * (p + p.transpose(0, 2, 1))
+        self.seen[tracks] = stamp
+        self.coexisted[tracks] |= with_target
+
+    def spawn(self, z: np.ndarray, stamp: float, with_target: bool) -> None:
+        n = len(z)
+        self.x = np.concatenate([self.x, np.column_stack([z, np.zeros((n, 2))])])
+        self.P = np.concatenate([self.P, np.broadcast_to(self.p0, (n, 4, 4))])
+        self.seen = np.concatenate([self.seen, np.full(n, stamp)])
+        self.coexisted = np.concatenate([self.coexisted, np.full(n, with_target)])
+
+    def prune(self, stamp: float, keep: np.ndarray | None = None) -> None:
+        """Forget tracks unseen for longer than the timeout, and those where `keep` (N,) is False."""
+        alive = stamp - self.seen <= self.timeout
+        if keep is not None:
+            alive &= keep
+        self.x, self.P = self.x[alive], self.P[alive]
+        self.seen, self.coexisted = self.seen[alive], self.coexisted[alive]
