@@ -122,6 +122,7 @@ def _wheel_bias(text: str) -> tuple[str, float]:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from msgs.errors import ConfigError
     from sim_hil.sil.run import SilConfig, format_result, run_sil
 
     cfg = SilConfig(scenario=args.scenario, robots=args.robots, seed=args.seed, out=Path(args.out),
@@ -132,7 +133,11 @@ def _run(args: argparse.Namespace) -> int:
     def progress(text: str) -> None:
         print(f"[follow-sim run] {text}", file=sys.stderr, flush=True)
 
-    result = run_sil(cfg, args.duration, progress)
+    try:
+        result = run_sil(cfg, args.duration, progress)
+    except ConfigError as exc:  # and ScenarioError: a bad scenario, fault or robot name
+        print(f"follow-sim run: {exc}", file=sys.stderr)
+        return 2
     progress(format_result(result))
     print(json.dumps(result))
     return 0 if result["clean_exit"] else 1

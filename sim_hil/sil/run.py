@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from msgs import keys
+from msgs.errors import ConfigError
 from msgs.messages import FormationPlan, RobotMode, RobotReport
 from msgs.zenoh_session import QueryError, TypedSubscriber, ZenohSettings, open_session, query_json
 from onboard.core import OnboardConfig
@@ -197,10 +198,10 @@ class SilRun:
         # Robots that join mid-run stand powered off in the world (last in the list) until their join.
         self.dormant = set(self.ids[len(self.ids) - len(joins):]) if joins else set()
         if sorted(joins) != sorted(self.dormant):
-            raise ValueError(f"robot-join faults must name the last robots: {sorted(self.dormant)}")
+            raise ConfigError(f"robot-join faults must name the last robots: {sorted(self.dormant)}")
         unknown = {f.robot for f in cfg.faults if f.robot} - set(self.ids)
         if unknown:
-            raise ValueError(f"faults name unknown robots {sorted(unknown)}; robots are {self.ids}")
+            raise ConfigError(f"faults name unknown robots {sorted(unknown)}; robots are {self.ids}")
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.run_dir = Path(cfg.out).resolve() / f"{self.scenario.name}-{stamp}-s{cfg.seed}-{os.getpid()}"
         self.run_dir.mkdir(parents=True, exist_ok=True)
