@@ -69,7 +69,7 @@ class EnvConfig:
     obstacles: tuple[int, int] = param((2, 6), "static obstacles per scene (inclusive range)", lo=0, hi=40)
     pedestrians: tuple[int, int] = param((0, 2), "pedestrians per scene (inclusive range)", lo=0, hi=30)
     movers: tuple[int, int] = param((0, 3), "blind scripted robots crossing the room per scene", lo=0, hi=20)
-    mover_speed: tuple[float, float] = param((0.3, 0.6), "their speed, drawn per robot", "m/s", lo=0.0, hi=3.0)
+    mover_speed: tuple[float, float] = param((0.3, 0.6), "their speed, drawn per robot", "m/s", lo=0.0)
     mover_delay: tuple[float, float] = param((0.0, 30.0), "their start delay, drawn per robot", "s", lo=0.0)
     goal_speed_max: float = param(0.4, "goal speed drawn in [0, this] (paper: target v_t in [0, 0.4])", "m/s",
                                   lo=0.0, hi=1.0)

@@ -11,8 +11,8 @@ Read top to bottom, as in CleanRL's td3_continuous_action.py:
      carries a behaviour-cloning term on the demonstration samples only (TD3+BC, Fujimoto & Gu 2021); as the
      buffer fills with the policy's own data that term fades by itself.
 A run lives in runs/<name>__seed<seed>__<time>/: config.toml, metrics.csv, curves.png, checkpoint.pt,
-buffer.npz, and snapshots/step<t>.pt (the actor at every periodic evaluation). `resume` reloads networks, optimisers, buffer and counters; the environment restarts with fresh
-episodes seeded from (seed, step).
+buffer.npz, and snapshots/step<t>.pt (the actor at every periodic evaluation). `resume` reloads networks,
+optimisers, buffer and counters; the environment restarts with fresh episodes seeded from (seed, step).
 """
 
 from __future__ import annotations
