@@ -33,6 +33,7 @@ class Cluster:
     width: float  # metres, distance between the two end points (chord)
     first_beam: int
     last_beam: int  # inclusive, modulo the beam count for a wrapped cluster
+    extent: float = math.inf  # metres, largest distance of a point from the centroid (inf: not computed)
 
 
 def segment(
@@ -71,8 +72,13 @@ def segment(
     sums = np.add.reduceat(pts, starts, axis=0)
     counts = np.diff(np.append(starts, order.size))
     widths = np.linalg.norm(pts[ends] - pts[starts], axis=1)
+    centroids = sums / counts[:, None]
+    spread = np.linalg.norm(pts - np.repeat(centroids, counts, axis=0), axis=1)
+    extents = np.maximum.reduceat(spread, starts)
     clusters = [
-        Cluster(pts[s : e + 1], sums[c] / counts[c], float(widths[c]), int(order[s]), int(order[e]))
+        Cluster(
+            pts[s : e + 1], centroids[c], float(widths[c]), int(order[s]), int(order[e]), float(extents[c])
+        )
         for c, (s, e) in enumerate(zip(starts, ends, strict=True))
     ]
     return sorted(clusters, key=lambda c: c.first_beam)

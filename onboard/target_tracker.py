@@ -76,6 +76,15 @@ class TrackerConfig:
     )
 
 
+def _gauss_newton_step(jac: np.ndarray, res: np.ndarray) -> np.ndarray:
+    """(n, 2) Jacobian, (n,) residuals -> the step solving (J^T J + 1e-6 I) s = J^T res, by the closed-form
+    2 x 2 inverse: np.linalg.solve's per-call overhead is most of a fit's time at this size."""
+    a, b, d = jac[:, 0] @ jac[:, 0] + 1e-6, jac[:, 0] @ jac[:, 1], jac[:, 1] @ jac[:, 1] + 1e-6
+    g0, g1 = jac[:, 0] @ res, jac[:, 1] @ res
+    det = a * d - b * b
+    return np.array([d * g0 - b * g1, a * g1 - b * g0]) / det
+
+
 def circle_center(points: np.ndarray, radius: float, sensor: np.ndarray, iterations: int = 5) -> np.ndarray:
     """Centre of a circle of known radius through the visible arc `points` (n, 2), seen from `sensor` (2,).
 
@@ -91,9 +100,7 @@ def circle_center(points: np.ndarray, radius: float, sensor: np.ndarray, iterati
         d = points - c
         dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
         res = dist - radius
-        jac = -d / dist[:, None]
-        jtj = jac.T @ jac + 1e-6 * np.eye(2)
-        c = c - np.linalg.solve(jtj, jac.T @ res)
+        c = c - _gauss_newton_step(-d / dist[:, None], res)
     # a fit that wandered off (nearly straight arc, outliers) falls back to the start value
     return c if np.hypot(*(c - centroid)) <= 2.0 * radius else start
 
@@ -113,22 +120,22 @@ def robust_circle(
         n_in = int(inl.sum())
         if n_in < 3:
             return c, n_in
-        jac = -d[inl] / dist[inl, None]
-        c = c - np.linalg.solve(jac.T @ jac + 1e-6 * np.eye(2), jac.T @ (dist[inl] - radius))
+        c = c - _gauss_newton_step(-d[inl] / dist[inl, None], dist[inl] - radius)
     return c, n_in
 
 
 def free_radius(points: np.ndarray, centre: np.ndarray, iterations: int = 5) -> float:
-    """Radius of the least-squares circle (centre and radius free), started at `centre`."""
+    """Radius of the least-squares circle (centre and radius free), started at `centre`.
+
+    Variable projection: for a given centre the best radius is the mean distance, so Gauss-Newton runs on
+    the centre alone, with residuals |p_i - c| - mean_j |p_j - c| (same minimum, a 2 x 2 step)."""
     c = np.asarray(centre, dtype=np.float64).copy()
-    r = float(np.mean(np.hypot(*(points - c).T)))
     for _ in range(iterations):
         d = points - c
         dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
-        jac = np.column_stack([-d / dist[:, None], -np.ones(len(points))])
-        step = np.linalg.solve(jac.T @ jac + 1e-6 * np.eye(3), jac.T @ (dist - r))
-        c, r = c - step[:2], r - step[2]
-    return r
+        u = d / dist[:, None]
+        c = c - _gauss_newton_step(u.mean(axis=0) - u, dist - dist.mean())
+    return float(np.mean(np.hypot(*(points - c).T)))
 
 
 def fit_rms(points: np.ndarray, centre: np.ndarray, radius: float) -> float:
@@ -198,23 +205,26 @@ class TargetTracker:
 
     def candidates(self, clusters: list[Cluster], sensor: np.ndarray) -> np.ndarray:
         """(M, 2) fitted centres of the clusters that look like the target: the right size, and a circle of
-        the
-        target's radius fits them (RMS residual <= max_fit_rms). With a track, a cluster that fails (the
-        target
-        touching a pedestrian or a wall merges into one segment) is tried again on its points near the
-        prediction alone."""
+        the target's radius fits them (RMS residual <= max_fit_rms); one per body. With a track, a cluster
+        near the prediction that fails (the target touching a pedestrian or a wall merges into one segment)
+        is tried again on its points near the prediction alone. With a track, clusters up to
+        `distractor_margin` beyond the gate's reach count too: the objects the target could be taken for."""
         c = self.cfg
         pred = None if self.kf is None else self.kf.x[:2]
         ref, reach = (pred, c.max_jump) if pred is not None else (self.hint, c.designate_radius)
         out = []
-        if ref is None:
+        if ref is None or not clusters:
             return np.zeros((0, 2))
-        for k in clusters:
+        # Only clusters that could pass the gate, or be taken for the target soon, are worth a fit (a scan
+        # holds tens of clusters): a cheap lower bound on their distance first, from centroid and extent.
+        limit = reach + (c.distractor_margin if pred is not None else 0.0)
+        centroids = np.array([k.centroid for k in clusters])
+        bound = np.hypot(*(centroids - ref).T) - np.array([k.extent for k in clusters]) - c.target_radius
+        for i in np.flatnonzero(bound <= limit):
+            k = clusters[i]
             pts = k.points
-            # only clusters that could pass the gate, or be confused with the target soon, are worth a fit (a
-            # scan holds tens of clusters)
             near = np.hypot(*(pts - ref).T).min() - c.target_radius
-            if near > reach + (c.distractor_margin if pred is not None else 0.0):
+            if near > limit:
                 continue
             sized = len(pts) >= c.min_points and c.min_width <= k.width <= c.max_width
             centre = circle_center(pts, c.target_radius, sensor) if sized else None
@@ -237,8 +247,7 @@ class TargetTracker:
 
     def _occluders(self, cands: np.ndarray, sensor: np.ndarray) -> np.ndarray:
         """(M,) True for candidates standing between the sensor and the predicted target, covering it: the
-        thing
-        that hides the target is not the target (a pedestrian crossing the line of sight)."""
+        thing that hides the target is not the target (a pedestrian crossing the line of sight)."""
         pred = self.kf.x[:2]
         ray = pred - sensor
         dist = float(np.hypot(*ray))

@@ -41,3 +41,17 @@ def test_a_sector_scan_does_not_join_its_two_edges():
     r2[50] = np.inf
     clusters = segment(r2, pts, a[1] - a[0], ClusterConfig())
     assert [(c.first_beam, c.last_beam) for c in clusters] == [(0, 49), (51, 99)]
+
+
+def test_extent_is_the_farthest_point_from_the_centroid_so_a_distance_bound_holds():
+    r = np.full(360, np.inf)
+    r[170:200] = 4.0
+    r[180:186] = 2.0
+    r[:3] = 1.0
+    r[357:] = 1.0  # across the seam too
+    clusters = segment(r, polar(r), 2 * math.pi / 360, ClusterConfig())
+    probe = np.array([0.5, -3.0])
+    for c in clusters:
+        assert c.extent == pytest.approx(np.hypot(*(c.points - c.centroid).T).max(), abs=1e-12)
+        # what the tracker relies on to skip clusters without looking at their points
+        assert np.hypot(*(c.points - probe).T).min() >= np.hypot(*(c.centroid - probe)) - c.extent - 1e-12

@@ -178,13 +178,18 @@ def test_track_rmse_while_visible(sim, name):
 
 @pytest.mark.slow
 def test_reacquires_after_occlusion_and_keeps_identity_in_95_percent_of_50_episodes(sim):
-    results, occlusions = [], []
+    results, occlusions, occluded = [], [], []
     for seed in range(50):
         name = "crossing" if seed % 2 else "crowd"
         ok, lengths = _judge(*_episode(sim, name, 100 + seed, 15.0))
         results.append(ok)
         occlusions += lengths
+        if lengths:
+            occluded.append(ok)
     rate = float(np.mean(results))
-    print(f"success {rate:.2%}, {len(occlusions)} occlusions, longest {max(occlusions, default=0):.1f} s")
-    assert occlusions, "the episodes must contain occlusions to test anything"
+    print(
+        f"success {rate:.2%} ({sum(occluded)} of {len(occluded)} episodes with occlusions), "
+        f"{len(occlusions)} occlusions, longest {max(occlusions, default=0):.1f} s"
+    )
+    assert len(occluded) >= 10, "the episodes must contain occlusions to test anything"
     assert rate >= 0.95
