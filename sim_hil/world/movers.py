@@ -35,12 +35,13 @@ class MoverParams:
 
 def _gap(pos: np.ndarray, radius: np.ndarray, bodies: np.ndarray) -> np.ndarray:
     """(B, M) smallest gap from each mover's body to the bodies or the other movers (negative: overlap)."""
-    d = np.linalg.norm(pos[:, :, None, :] - bodies[:, None, :, :2], axis=-1)
-    gap = np.where(bodies[:, None, :, 2] > 0, d - radius[..., None] - bodies[:, None, :, 2], np.inf)
-    dm = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
-    pair = (radius[:, :, None] > 0) & (radius[:, None, :] > 0) & ~np.eye(pos.shape[1], dtype=bool)[None]
-    gap_m = np.where(pair, dm - radius[:, :, None] - radius[:, None, :], np.inf)
-    return np.minimum(gap.min(axis=-1, initial=np.inf), gap_m.min(axis=-1, initial=np.inf))
+    circles = np.concatenate([bodies, np.concatenate([pos, radius[..., None]], -1)], axis=1)
+    d = np.hypot(pos[..., 0, None] - circles[:, None, :, 0], pos[..., 1, None] - circles[:, None, :, 1])
+    gap = d - radius[..., None] - circles[:, None, :, 2]
+    gap = np.where(circles[:, None, :, 2] > 0, gap, np.inf)
+    M, K = radius.shape[1], bodies.shape[1]
+    gap[:, np.arange(M), K + np.arange(M)] = np.inf  # not from itself
+    return gap.min(axis=-1, initial=np.inf)
 
 
 def mover_step(
@@ -60,7 +61,7 @@ def mover_step(
     reached."""
     B, M = radius.shape
     to_goal = goal - pos
-    dist = np.linalg.norm(to_goal, axis=-1)
+    dist = np.hypot(to_goal[..., 0], to_goal[..., 1])
     ex, ey = (to_goal / np.maximum(dist, 1e-12)[..., None]).transpose(2, 0, 1)
     ang = np.asarray(p.veer_angles)
     ca, sa = np.cos(ang), np.sin(ang)
@@ -86,11 +87,13 @@ def mover_step(
 
     step = np.minimum(np.minimum(speed[..., None], free / p.headway) * dt, dist[..., None])
     cand = pos[:, :, None, :] + np.stack([ux, uy], axis=-1) * step[..., None]  # (B, M, H, 2)
-    # Never closer to a wall than the body allows (a veer near a wall).
-    walls = static_distance(np.concatenate([cand.reshape(B, -1, 2), pos], axis=1))
-    near_now = walls[:, -M:]
-    near_new = walls[:, :-M].reshape(B, M, -1)
-    into_wall = (near_new < radius[..., None]) & (near_new < near_now[..., None])
+    # Never closer to a wall than the body allows (a veer near a wall). A step changes the distance to a wall
+    # by at most its length, so only robots that close to one need their candidates checked.
+    near_now = static_distance(pos)
+    into_wall = np.zeros(step.shape, dtype=bool)
+    if (moving & (near_now - speed * dt < radius)).any():
+        near_new = static_distance(cand.reshape(B, -1, 2)).reshape(B, M, -1)
+        into_wall = (near_new < radius[..., None]) & (near_new < near_now[..., None])
     # Progress towards the waypoint; a hair of preference keeps the first-listed heading on ties.
     score = np.where(into_wall, -np.inf, step * ca) - 1e-9 * np.arange(len(ang))
     best = np.argmax(score, axis=-1)
@@ -99,13 +102,15 @@ def mover_step(
     new = np.where(go[..., None], chosen, pos)
     # Whoever would still end in contact stays put (unless the move gets it out of a contact it was already
     # in); repeat, since one mover staying can block another.
-    before = _gap(pos, radius, bodies)
-    for _ in range(M):
-        after = _gap(new, radius, bodies)
-        bad = go & (after < 0.0) & (after < before)
-        if not bad.any():
-            break
-        new = np.where(bad[..., None], pos, new)
-        go &= ~bad
-    reached = moving & (np.linalg.norm(goal - new, axis=-1) < 1e-9)
+    after = _gap(new, radius, bodies)
+    if (go & (after < 0.0)).any():
+        before = _gap(pos, radius, bodies)
+        for _ in range(M):
+            bad = go & (after < 0.0) & (after < before)
+            if not bad.any():
+                break
+            new = np.where(bad[..., None], pos, new)
+            go &= ~bad
+            after = _gap(new, radius, bodies)
+    reached = moving & (np.hypot(*(goal - new).transpose(2, 0, 1)) < 1e-9)
     return new, reached
