@@ -5,11 +5,11 @@ Each world b draws from three generators spawned from SeedSequence(seed) -> chil
 therefore never changes how the world moves, and the same seed gives the same episode bit for bit.
 
 Every step: clamp the commands to the drive and acceleration limits, drive exact arcs, move the scripted
-robots (yielding to the target, pedestrians and each other: `movers`), move the pedestrians and the target
-(social force, kept out of scripted robots), then test every robot under test against static geometry,
-pedestrians, other robots (under test and scripted) and the target. A robot under test that collides is put
-back where it started the step with zero velocity and is reported for that step; its collisions are measured,
-never prevented. The target, pedestrians and scripted robots never overlap one another.
+robots (yielding to the target, pedestrians and each other: `movers`), test every robot under test against
+static geometry, pedestrians, other robots (under test and scripted) and the target, put back a robot that
+collides (where it started the step, zero velocity; reported for that step), then move the pedestrians and the
+target (social force, kept out of every robot's body). A robot under test's collisions are measured, never
+prevented; the target, pedestrians and robots never walk into one another.
 
 Arrays are padded so that worlds with different scenarios share one shape: absent pedestrians, pillars and
 scripted robots have radius 0; absent segments lie far away (FAR) and are skipped by count in the lidar.
@@ -262,11 +262,17 @@ class BatchWorld:
         old_poses = self.robot_poses
         poses = integrate_arc(old_poses, vel, dt)
         self._step_movers()
-        self._step_crowd(poses)
+        # Robots against the people where they stood, then the people: a robot whose motion ends inside a
+        # person drove into them and is reported; one put back stands where it was clear of everybody; the
+        # crowd then steps around the robots' final bodies, so a person never walks into a robot (standing,
+        # turning or driving away), and a contact is always the robot's doing. The other order, crowd first,
+        # either reports the people's steps as the robot's collisions or hides the robot's behind a
+        # projection that moved the person out of its way.
         kinds = self._collisions(poses)
         collided = kinds.any(axis=-1)
         poses[collided] = old_poses[collided]
         vel[collided] = 0.0
+        self._step_crowd(poses)
         # The wheels of a robot put back turned no ground: they measure the motion the robot made (a blocked
         # robot's motors stall), plus the modelled slip and noise, not a drive that never happened.
         self._step_encoders(vel)
@@ -334,7 +340,6 @@ class BatchWorld:
             bodies,
             self.dt,
             self.crowd,
-            solid=movers,
         )
         self.agent_pos, self.agent_vel = pos, vel
         speed = np.linalg.norm(vel[:, 0], axis=-1)

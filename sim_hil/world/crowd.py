@@ -4,14 +4,19 @@ target.
 Why not RVO2 through `pyrvo`: it steps one world at a time through a Python loop of agents, while the batch
 world steps B worlds at once; this model is a handful of (B, A, *) numpy operations per step. Social force
 alone lets bodies touch under pressure, so each step ends with a projection that separates overlapping agents
-and pushes agents out of walls: pedestrians and the target never interpenetrate each other or static geometry.
-Robots are repulsors the agents see (like people see a robot). Scripted robots are also solid in the
-projection (they yield and never drive into anybody, so an agent that ends a step inside one walked into it);
-the robots under test are not projected against, so one that drives into a person is reported as colliding.
+and pushes agents out of walls, pillars and bodies (the robots under test and the scripted robots): people
+give a robot the same personal space they give each other and never walk into one; whether a robot under test
+drove into a person is decided by the world before the crowd moves (`BatchWorld.step`). Where the
+projection cannot make a step clear (an agent squeezed between a wall and a body), the agent keeps its place:
+a pedestrian or the target never ends a step inside a body or another agent it was not already inside.
 
-Shapes: B worlds, A agents, S segments, pillars (B, C, 3), bodies (B, K, 3) and solid bodies (B, J, 3) as
-cx, cy, r, all padded; a padded agent, pillar or body has radius 0 and is ignored; a padded segment lies far
-away.
+Head-on, the social force is symmetric and an agent walking straight at a body stops in front of it. People
+step aside instead (two who meet keep right, like the scripted robots in `movers`): a fraction `sidestep`
+of the repulsion from a circle ahead pushes sideways, to the side the agent already heads for, its right on a
+tie.
+
+Shapes: B worlds, A agents, S segments, pillars (B, C, 3) and bodies (B, K, 3) as cx, cy, r, all padded; a
+padded agent, pillar or body has radius 0 and is ignored; a padded segment lies far away.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ class SocialForceParams:
     anisotropy: float = 0.4  # lambda: weight of interactions behind the agent
     accel_max: float = 3.0  # m/s^2, people do not jerk
     arrive_distance: float = 0.6  # m: slow down inside this distance of the goal
+    sidestep: float = 0.5  # tangential share of the repulsion from a circle ahead (see the module docstring)
     projection_iterations: int = 3
 
 
@@ -53,14 +59,22 @@ def _circle_vectors(px, py, cxs, cys):
     return rx, ry, np.sqrt(rx * rx + ry * ry)
 
 
-def _repulsion(rx, ry, d, gap, strength, reach, weight, hx, hy, lam):
+def _repulsion(rx, ry, d, gap, strength, reach, weight, hx, hy, lam, sidestep=0.0):
     """Sum over the last axis of strength * exp(-gap / reach) along the unit vector (rx, ry) / d, with the
-    anisotropic weight lam + (1 - lam) (1 + cos phi) / 2 (phi: heading vs direction to the other)."""
+    anisotropic weight lam + (1 - lam) (1 + cos phi) / 2 (phi: heading vs direction to the other); plus,
+    for others ahead (cos phi > 0), `sidestep` * cos phi of that magnitude along the tangent the heading
+    leans to."""
     inv = 1.0 / np.maximum(d, 1e-9)
     nx, ny = rx * inv, ry * inv
     cos_phi = -(nx * hx[..., None] + ny * hy[..., None])
     mag = weight * strength * np.exp(-gap / reach) * (lam + (1.0 - lam) * 0.5 * (1.0 + cos_phi))
-    return np.sum(mag * nx, axis=-1), np.sum(mag * ny, axis=-1)
+    fx, fy = mag * nx, mag * ny
+    if sidestep:
+        # (-ny, nx): the normal turned +90 deg, which for an other dead ahead is the agent's right.
+        lean = np.where(hx[..., None] * -ny + hy[..., None] * nx >= 0.0, 1.0, -1.0)
+        side = sidestep * mag * np.maximum(cos_phi, 0.0) * lean
+        fx, fy = fx - side * ny, fy + side * nx
+    return np.sum(fx, axis=-1), np.sum(fy, axis=-1)
 
 
 def social_force_step(
@@ -74,10 +88,9 @@ def social_force_step(
     bodies: np.ndarray,
     dt: float,
     p: SocialForceParams = SocialForceParams(),
-    solid: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One step: (B, A, 2) positions and velocities -> new positions and velocities. Speeds stay <= v_pref.
-    `bodies` repel the agents; `solid` bodies (a subset of them) also keep the agents out, like pillars."""
+    `bodies` (robots) repel the agents and keep them out, like pillars."""
     active = radius > 0
     px, py = pos[..., 0], pos[..., 1]
     vx, vy = vel[..., 0], vel[..., 1]
@@ -102,13 +115,14 @@ def social_force_step(
     ax_, ay_ = _repulsion(rx, ry, d, gap, p.agent_strength, p.agent_range, pair, hx, hy, p.anisotropy)
     fx, fy = fx + ax_, fy + ay_
 
-    # Circles: static pillars and robot bodies, same law as agents.
+    # Circles: static pillars and robot bodies, same law as agents, plus the sidestep.
     circles = np.concatenate([pillars, bodies], axis=1)
     if circles.shape[1]:
         rx, ry, d = _circle_vectors(px, py, circles[..., 0], circles[..., 1])
         gap = d - circles[:, None, :, 2] - radius[:, :, None]
+        real = circles[:, None, :, 2] > 0
         cx_, cy_ = _repulsion(
-            rx, ry, d, gap, p.agent_strength, p.agent_range, circles[:, None, :, 2] > 0, hx, hy, p.anisotropy
+            rx, ry, d, gap, p.agent_strength, p.agent_range, real, hx, hy, p.anisotropy, p.sidestep
         )
         fx, fy = fx + cx_, fy + cy_
 
@@ -124,20 +138,55 @@ def social_force_step(
     new_speed = np.sqrt(nvx * nvx + nvy * nvy)
     scale = np.where(active, np.minimum(1.0, v_pref / np.maximum(new_speed, 1e-9)), 0.0)
     nvx, nvy = nvx * scale, nvy * scale
-    if solid is not None and solid.shape[1]:
-        pillars = np.concatenate([pillars, solid], axis=1)
     nx, ny = _project(
-        px + nvx * dt, py + nvy * dt, radius, active, segments, pillars, p.projection_iterations
+        px + nvx * dt, py + nvy * dt, radius, active, segments, circles, p.projection_iterations
     )
+    nx, ny = _keep_clear(px, py, nx, ny, radius, active, circles)
     new_pos = np.stack([nx, ny], axis=-1)
     # The velocity is what the agent actually did, projection included.
     return new_pos, np.where(active[..., None], (new_pos - pos) / dt, 0.0)
 
 
+def _penetration(px, py, radius, active, circles):
+    """(B, A) deepest overlap of each agent with another agent or a circle (<= 0: clear)."""
+    pair = active[:, :, None] & active[:, None, :] & ~np.eye(px.shape[1], dtype=bool)[None]
+    _, _, d = _circle_vectors(px, py, px, py)
+    worst = np.where(pair, radius[:, :, None] + radius[:, None, :] - d, -np.inf).max(axis=-1)
+    if circles.shape[1]:
+        _, _, d = _circle_vectors(px, py, circles[..., 0], circles[..., 1])
+        pen = np.where(circles[:, None, :, 2] > 0, circles[:, None, :, 2] + radius[:, :, None] - d, -np.inf)
+        worst = np.maximum(worst, pen.max(axis=-1))
+    return np.where(active, worst, -np.inf)
+
+
+def _keep_clear(px, py, nx, ny, radius, active, circles):
+    """Agents whose projected step still ends deeper inside another agent or a circle than they started keep
+    their place; repeated, since one that stays can be in the way of another. The start is clear (the previous
+    step ended clear, and a robot under test that moved into an agent was put back), so this ends with every
+    agent clear, or no deeper in than it was: a best-effort spawn that overlaps does not freeze. Walls are
+    left to the projection, which pushes out of them last. Only the worlds with an overlap are looked at again
+    (a few per batch step)."""
+    after = _penetration(nx, ny, radius, active, circles)
+    rows = np.nonzero((after > 0.0).any(axis=-1))[0]
+    if not len(rows):
+        return nx, ny
+    px, py, radius, active, circles = px[rows], py[rows], radius[rows], active[rows], circles[rows]
+    sx, sy, after = nx[rows], ny[rows], after[rows]
+    allowed = np.maximum(_penetration(px, py, radius, active, circles), 0.0) + 1e-9
+    for _ in range(px.shape[1]):
+        bad = after > allowed
+        if not bad.any():
+            break
+        sx, sy = np.where(bad, px, sx), np.where(bad, py, sy)
+        after = _penetration(sx, sy, radius, active, circles)
+    nx, ny = nx.copy(), ny.copy()
+    nx[rows], ny[rows] = sx, sy
+    return nx, ny
+
+
 def _project(px, py, radius, active, segments, pillars, iterations):
     """Separate overlapping agents (a few Jacobi sweeps, half the overlap each), then push agents out of
-    pillars (static ones and solid bodies; the robots under test excluded) and walls. Walls last: an agent
-    never ends inside static geometry."""
+    pillars (static ones and bodies) and walls. Walls last: an agent never ends inside static geometry."""
     pair = active[:, :, None] & active[:, None, :] & ~np.eye(px.shape[1], dtype=bool)[None]
     reach = radius[:, :, None] + radius[:, None, :]
     for _ in range(iterations):

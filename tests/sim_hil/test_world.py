@@ -67,6 +67,81 @@ def test_scripted_robot_coming_head_on_is_a_robot_collision():
     assert first * 0.05 > 3.6 - 1e-9 and (first - 1) * 0.05 <= 3.6 + 1e-9
 
 
+def lone_pedestrian(start, goal, speed):
+    """The plain scene without its wall and one pedestrian (r = 0.25), placed exactly at `start`, walking to
+    `goal`."""
+    peds = {
+        "count": 1,
+        "spawn_regions": [[start[0] - 0.01, start[1] - 0.01, start[0] + 0.01, start[1] + 0.01]],
+        "goal_regions": [[goal[0] - 0.01, goal[1] - 0.01, goal[0] + 0.01, goal[1] + 0.01]],
+        "speed": [speed, speed],
+        "radius": 0.25,
+    }
+    w = World(scene(shapes=[], pedestrians=peds), seed=0, robot_spec=EXACT)
+    w.batch.agent_pos[0, 1] = start
+    w.batch.agent_goal[0, 1] = goal
+    return w
+
+
+@pytest.mark.parametrize("speed", [0.5, 1.0, 1.5])
+def test_pedestrian_sent_straight_at_a_standing_robot_goes_around_it(speed):
+    # Dead ahead, goal right behind the robot: the symmetric case where social force alone stalls in front.
+    w = lone_pedestrian((-3.0, 0.0), (3.0, 0.0), speed)
+    gaps = []
+    for _ in range(200):
+        assert w.step([[0.0, 0.0]]).collision_kinds == []
+        gaps.append(np.hypot(*w.pedestrian_positions[0]) - 0.2 - 0.25)
+    assert min(gaps) >= 0.0
+    np.testing.assert_allclose(w.pedestrian_positions[0], [3.0, 0.0], atol=0.3)  # it got past, to its goal
+    np.testing.assert_array_equal(w.robot_poses, [[0.0, 0.0, 0.0]])
+
+
+def test_robot_driven_into_a_standing_pedestrian_collides_at_the_hand_computed_step():
+    # As with the wall: x_k = 0.28 + 0.07 (k - 7). The bodies (0.2 + 0.25) touch once x > 2.45 - 0.45 = 2.0:
+    # x_31 = 1.96, x_32 = 2.03, so step 32; the pedestrian stands (speed 0) and is not pushed away first.
+    w = lone_pedestrian((2.45, 0.0), (2.45, 0.0), 0.0)
+    first = None
+    for k in range(1, 40):
+        info = w.step([[0.7, 0.0]])
+        if info.collided[0] and first is None:
+            first = k
+            assert info.collision_kinds == [(0, "pedestrian")]
+            assert w.robot_poses[0, 0] == pytest.approx(1.96, abs=1e-9)  # put back where the step began
+    assert first == 32
+    np.testing.assert_array_equal(w.pedestrian_positions[0], [2.45, 0.0])
+
+
+def test_robot_catching_up_with_a_slow_pedestrian_is_the_one_that_collides():
+    # The pedestrian walks away at 0.2 m/s; the robot follows at 0.7 m/s. The contact is reported at the step
+    # whose drive ends inside the pedestrian where it stood, and the pedestrian never steps into the robot.
+    w = lone_pedestrian((1.5, 0.0), (9.0, 0.0), 0.2)
+    first = None
+    for k in range(1, 60):
+        before = w.pedestrian_positions[0]
+        pose = w.robot_poses[0]
+        info = w.step([[0.7, 0.0]])
+        driven = pose[:2] + 0.1 * w.robot_velocities[0, 0] * np.array([math.cos(pose[2]), math.sin(pose[2])])
+        if info.collided[0]:
+            first = first or k
+            assert info.collision_kinds == [(0, "pedestrian")]
+            np.testing.assert_array_equal(w.robot_poses[0], pose)
+        else:
+            assert np.hypot(*(driven - before)) >= 0.45  # a clear drive ends clear of where the person stood
+        assert np.hypot(*(w.pedestrian_positions[0] - w.robot_poses[0, :2])) >= 0.45
+    assert first is not None and first * 0.1 < 4.0  # 1.05 m of lead closed at 0.5 m/s: within ~3 s
+
+
+def test_nobody_in_the_crowd_walks_into_robots_standing_or_turning_in_place():
+    w = World(load_scenario("crowd"), seed=2)
+    r = w.robot_spec.radius
+    for _ in range(300):
+        assert w.step([[0.0, 0.0], [0.0, 1.0], [0.0, -1.0]]).collision_kinds == []
+        pos = np.vstack([w.pedestrian_positions, w.target_pose[None, :2]])
+        rad = np.append(w.pedestrian_radius, w.target_radius)
+        gap = np.linalg.norm(pos[:, None] - w.robot_poses[None, :, :2], axis=-1) - rad[:, None] - r
+        assert gap.min() >= 0.0
+
+
 def run_episode(name, seed, steps=80, n_robots=3):
     w = World(load_scenario(name), seed=seed, n_robots=n_robots)
     rng = np.random.default_rng(123)
