@@ -12,10 +12,10 @@ import pytest
 
 MIN_FOLLOWING_SCORE = 80.0  # percent, issue 8
 XFAIL = (
-    "sim_hil.world's crowd lets pedestrians walk into robots: robots are only a social-force repulsion "
-    "to them, not solid (batch.py _step_crowd: solid=movers only). Measured over 4 runs: 0, 1, 2 and 4 "
-    "pedestrian contacts per 30 s, all with pedestrians; of those logged with speeds, 2 with the robot "
-    "standing (v = 0) and 3 with it at 0.04-0.21 m/s; see result['contacts']"
+    "the robots drive into pedestrians: pedestrians no longer walk into robots (sim_hil.world tests a robot "
+    "against the crowd where it stood, then steps the crowd around the robots), and the one run measured "
+    "after that has 3 pedestrian contacts in 30 s, each with the robot moving (v = 0.26-0.41 m/s, closing "
+    "0.06-0.33 m/s), following score 100 %; see result['contacts']"
 )
 
 
