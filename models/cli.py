@@ -66,7 +66,8 @@ def _export(args) -> int:
     actor = Actor(spec, net)
     actor.load_state_dict(ck["agent"]["actor"])
     evaluation = json.loads(Path(args.evaluation).read_text()) if args.evaluation else ck["last_eval"]
-    meta = {"training_commit": git_commit(), "seed": ck["config"]["seed"], "env_steps": ck["env_steps"],
+    commit = args.training_commit or ck.get("training_commit") or f"unknown (exported at {git_commit()})"
+    meta = {"training_commit": commit, "seed": ck["config"]["seed"], "env_steps": ck["env_steps"],
             "train_steps": ck["t"], "train_wall_s": round(ck["wall_s"], 1), "evaluation": evaluation}
     out = export_onnx(actor, spec, args.out, meta)
     print(json.dumps({"out": str(out), "bytes": out.stat().st_size, "seed": meta["seed"],
@@ -107,6 +108,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("checkpoint")
     e.add_argument("--out", required=True)
     e.add_argument("--evaluation", help="JSON file from `evaluate` to store in the metadata")
+    e.add_argument("--training-commit", default="",
+                   help="the commit the run trained on, for a run that did not record it (commit.txt)")
     e.set_defaults(fn=_export)
     v = sub.add_parser("evaluate", help="the local-planner scenes: passing, crossing, random")
     v.add_argument("--episodes", type=int, default=50)

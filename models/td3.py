@@ -33,6 +33,7 @@ from tqdm import tqdm
 
 from models.buffer import ReplayBuffer
 from models.env import EnvConfig, FollowEnv, command_to_action
+from models.export import git_commit
 from models.networks import Actor, Critic, NetworkConfig
 from msgs.config import load_toml, param
 from onboard.observation import ObservationSpec
@@ -188,6 +189,7 @@ class Run:
     wall_s: float = 0.0
     warm_started: bool = False
     last_eval: dict | None = None
+    commit: str = "unknown"  # the code the run started on (git HEAD, +dirty with uncommitted models/ changes)
 
     @property
     def checkpoint(self) -> Path:
@@ -200,12 +202,15 @@ def new_run(cfg: TrainConfig, config_text: str, runs_root: Path = Path("runs")) 
     d.mkdir(parents=True, exist_ok=False)
     (d / "config.toml").write_text(config_text)
     (d / "config.json").write_text(json.dumps(asdict(cfg), indent=1, default=str))
-    return Run(d, cfg)
+    commit = git_commit()
+    (d / "commit.txt").write_text(commit + "\n")
+    return Run(d, cfg, commit=commit)
 
 
 def save_checkpoint(run: Run, agent: Agent, buffer: ReplayBuffer) -> None:
     tmp = run.checkpoint.with_suffix(".tmp")
     torch.save({"agent": agent.state_dict(), "n_updates": agent.n_updates, "t": run.t, "wall_s": run.wall_s,
+                "training_commit": run.commit,
                 "warm_started": run.warm_started, "last_eval": run.last_eval, "config": asdict(run.cfg),
                 "env_steps": run.t * run.cfg.env.n_worlds * run.cfg.env.n_robots,
                 "torch_rng": torch.get_rng_state()}, tmp)
@@ -221,6 +226,7 @@ def save_snapshot(run: Run, agent: Agent) -> Path:
     d.mkdir(exist_ok=True)
     path = d / f"step{run.t:07d}.pt"
     torch.save({"agent": {"actor": agent.actor.state_dict()}, "t": run.t, "wall_s": run.wall_s,
+                "training_commit": run.commit,
                 "last_eval": run.last_eval, "config": asdict(run.cfg),
                 "env_steps": run.t * run.cfg.env.n_worlds * run.cfg.env.n_robots}, path)
     return path
@@ -229,7 +235,8 @@ def save_snapshot(run: Run, agent: Agent) -> Path:
 def load_run(run_dir: Path) -> tuple[Run, dict]:
     cfg = load_config(run_dir / "config.toml")
     ck = torch.load(run_dir / "checkpoint.pt", weights_only=False)
-    return Run(run_dir, cfg, ck["t"], ck["wall_s"], ck["warm_started"], ck["last_eval"]), ck
+    return Run(run_dir, cfg, ck["t"], ck["wall_s"], ck["warm_started"], ck["last_eval"],
+               ck.get("training_commit", "unknown")), ck
 
 
 METRIC_KEYS = ("step", "env_steps", "wall_s", "phase", "charts/episode_return", "charts/arrive_rate",

@@ -71,7 +71,8 @@ def test_train_checkpoint_resume_export_end_to_end(tmp_path, capsys):
     policy = OnnxPolicy(onnx_path, ObservationSpec())
     meta = policy.session.get_modelmeta().custom_metadata_map
     assert json.loads(meta["seed"]) == 3 and json.loads(meta["env_steps"]) == 600
-    assert "training_commit" in meta and "passing" in json.loads(meta["evaluation"])["scenes"]
+    assert meta["training_commit"] == (run / "commit.txt").read_text().strip()
+    assert "passing" in json.loads(meta["evaluation"])["scenes"]
 
 
 def test_buffer_round_trips_maps_bit_exactly_and_survives_save_load(tmp_path):
