@@ -11,16 +11,9 @@ import sys
 import pytest
 
 MIN_FOLLOWING_SCORE = 80.0  # percent, issue 8
-XFAIL = (
-    "the robots drive into pedestrians: pedestrians no longer walk into robots (sim_hil.world tests a robot "
-    "against the crowd where it stood, then steps the crowd around the robots), and the one run measured "
-    "after that has 3 pedestrian contacts in 30 s, each with the robot moving (v = 0.26-0.41 m/s, closing "
-    "0.06-0.33 m/s), following score 100 %; see result['contacts']"
-)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=XFAIL)
 def test_three_robots_follow_through_the_crowd(tmp_path):
     proc = subprocess.run(
         [

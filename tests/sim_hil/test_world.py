@@ -92,6 +92,8 @@ def test_pedestrian_sent_straight_at_a_standing_robot_goes_around_it(speed):
         assert w.step([[0.0, 0.0]]).collision_kinds == []
         gaps.append(np.hypot(*w.pedestrian_positions[0]) - 0.2 - 0.25)
     assert min(gaps) >= 0.0
+    if speed <= 1.0:  # at walking pace people pass a machine with room to spare (robot_clearance)
+        assert min(gaps) >= 0.05
     np.testing.assert_allclose(w.pedestrian_positions[0], [3.0, 0.0], atol=0.3)  # it got past, to its goal
     np.testing.assert_array_equal(w.robot_poses, [[0.0, 0.0, 0.0]])
 
