@@ -75,3 +75,21 @@ def test_robot_refuses_the_export_under_another_spec(exported):
     _, _, path = exported
     with pytest.raises(PolicySpecError):
         OnnxPolicy(path, ObservationSpec(goal_history=4))
+
+
+def test_the_shipped_model_meets_the_robot_contract_and_says_where_it_came_from():
+    from models.cli import SHIPPED_MODEL
+
+    spec = ObservationSpec()
+    policy = OnnxPolicy(SHIPPED_MODEL, spec)
+    obs = random_observations(spec, 32, seed=5)
+    session = ort.InferenceSession(str(SHIPPED_MODEL), providers=["CPUExecutionProvider"])
+    action, command = session.run(["action", COMMAND_OUTPUT], obs)
+    assert (np.abs(action) <= 1).all()
+    np.testing.assert_allclose(command, action_to_command(action, spec), atol=1e-5)
+    np.testing.assert_allclose(policy.raw(obs), action)
+    meta = policy.session.get_modelmeta().custom_metadata_map
+    assert len(meta["training_commit"]) >= 40 and json.loads(meta["env_steps"]) > 0
+    evaluation = json.loads(meta["evaluation"])
+    assert set(evaluation["policy"]) == {"passing", "crossing", "random"}
+    assert SHIPPED_MODEL.stat().st_size < 20e6
