@@ -159,7 +159,7 @@ def td3_update(agent: Agent, batch: dict[str, np.ndarray], cfg: TrainConfig,
     return out
 
 
-def behaviour_cloning(agent: Agent, buffer: ReplayBuffer, cfg: TrainConfig, progress) -> list[float]:
+def behaviour_cloning(agent: Agent, buffer: ReplayBuffer, cfg: TrainConfig) -> list[float]:
     """Warm start: regress the actor onto the demonstrated actions (demo samples only)."""
     losses = []
     demo_idx = np.nonzero(buffer.demo[:buffer.size] > 0.5)[0]
@@ -174,7 +174,6 @@ def behaviour_cloning(agent: Agent, buffer: ReplayBuffer, cfg: TrainConfig, prog
         loss.backward()
         agent.actor_opt.step()
         losses.append(loss.item())
-        progress()
     agent.actor_target.load_state_dict(agent.actor.state_dict())
     return losses
 
@@ -337,7 +336,7 @@ def train(run: Run, checkpoint: dict | None = None, show_progress: bool = True) 
         phase = phase_of(run.t)
         if phase == "td3" and not run.warm_started:
             bar.set_description("warm start")
-            bc = behaviour_cloning(agent, buffer, cfg, lambda: None)
+            bc = behaviour_cloning(agent, buffer, cfg)
             for _ in range(cfg.critic_warmup if buffer.size >= cfg.batch_size else 0):
                 td3_update(agent, buffer.sample(cfg.batch_size), cfg, critic_only=True)
             run.warm_started = True
