@@ -48,11 +48,12 @@ def segment(
     if not ok.any():
         return []
     full_circle = abs(angle_increment * n) >= 2.0 * math.pi - 1e-6
-    nxt = np.roll(np.arange(n), -1)
+    r_next = np.concatenate((r[1:], r[:1]))
+    step = np.concatenate((points[1:], points[:1])) - points
     with np.errstate(invalid="ignore"):
-        jump = np.abs(r - r[nxt]) <= cfg.jump_abs + cfg.jump_rel * np.minimum(r, r[nxt])
-        gap = np.linalg.norm(points - points[nxt], axis=1) <= cfg.max_gap
-    joined = ok & ok[nxt] & jump & gap  # joined[i]: beam i and beam i+1 are one cluster
+        jump = np.abs(r - r_next) <= cfg.jump_abs + cfg.jump_rel * np.minimum(r, r_next)
+        gap = np.hypot(step[:, 0], step[:, 1]) <= cfg.max_gap
+    joined = ok & np.isfinite(r_next) & jump & gap  # joined[i]: beam i and beam i+1 are one cluster
     if not full_circle:
         joined[-1] = False
     if joined.all():
@@ -62,8 +63,8 @@ def segment(
     else:
         # walk the beams starting at one that begins a cluster, so no cluster straddles the array's end
         k = int(np.flatnonzero(~joined)[0]) + 1 if full_circle else 0
-        order = (k + np.arange(n)) % n
-        new = np.concatenate([[True], ~joined[order][:-1]])
+        order = np.concatenate((np.arange(k, n), np.arange(k)))
+        new = np.concatenate(([True], ~joined[order[:-1]]))
     keep = ok[order]
     order, new = order[keep], new[keep]
     starts = np.flatnonzero(new)
@@ -71,14 +72,23 @@ def segment(
     pts = points[order]
     sums = np.add.reduceat(pts, starts, axis=0)
     counts = np.diff(np.append(starts, order.size))
-    widths = np.linalg.norm(pts[ends] - pts[starts], axis=1)
+    chord = pts[ends] - pts[starts]
+    widths = np.hypot(chord[:, 0], chord[:, 1])
     centroids = sums / counts[:, None]
-    spread = np.linalg.norm(pts - np.repeat(centroids, counts, axis=0), axis=1)
-    extents = np.maximum.reduceat(spread, starts)
+    off = pts - np.repeat(centroids, counts, axis=0)
+    extents = np.maximum.reduceat(np.hypot(off[:, 0], off[:, 1]), starts)
+    # one bulk conversion to Python numbers per field: a scan has tens of clusters
     clusters = [
-        Cluster(
-            pts[s : e + 1], centroids[c], float(widths[c]), int(order[s]), int(order[e]), float(extents[c])
+        Cluster(pts[s : e + 1], centroid, width, first, last, extent)
+        for s, e, centroid, width, first, last, extent in zip(
+            starts.tolist(),
+            ends.tolist(),
+            centroids,
+            widths.tolist(),
+            order[starts].tolist(),
+            order[ends].tolist(),
+            extents.tolist(),
+            strict=True,
         )
-        for c, (s, e) in enumerate(zip(starts, ends, strict=True))
     ]
     return sorted(clusters, key=lambda c: c.first_beam)

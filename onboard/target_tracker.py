@@ -85,24 +85,84 @@ def _gauss_newton_step(jac: np.ndarray, res: np.ndarray) -> np.ndarray:
     return np.array([d * g0 - b * g1, a * g1 - b * g0]) / det
 
 
+def _gauss_newton_steps(jac: np.ndarray, res: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """`_gauss_newton_step` for many fits at once, each Jacobian row (jx, jy) as the complex jx + i jy: the
+    rows of fit k are starts[k]:starts[k + 1] (the last one runs to the end). Returns the complex steps
+    (fits,). With sum j^2 = (a - d) + 2ib, sum |j|^2 = a + d and sum j res = g0 + i g1, three sums per fit
+    give J^T J = [[a, b], [b, d]] and J^T res; the 2 x 2 solves are a few scalars each, cheaper in Python
+    than as numpy calls for a handful of fits."""
+    add = np.add.reduceat
+    sums = zip(
+        add(jac * jac, starts).tolist(),
+        add(jac.real**2 + jac.imag**2, starts).tolist(),
+        add(jac * res, starts).tolist(),
+        strict=True,
+    )
+    out = []
+    for s2, p, g in sums:
+        a, d, b = 0.5 * (p + s2.real) + 1e-6, 0.5 * (p - s2.real) + 1e-6, 0.5 * s2.imag
+        det = a * d - b * b
+        out.append(complex(d * g.real - b * g.imag, a * g.imag - b * g.real) / det)
+    return np.array(out)
+
+
+@dataclass(frozen=True, slots=True)
+class _Arcs:
+    """Several clusters' points in one complex array (x + i y); fit k owns the rows from starts[k] on,
+    counts[k] of them."""
+
+    points: np.ndarray  # (n,) complex
+    starts: np.ndarray  # (fits,)
+    counts: np.ndarray  # (fits,)
+    owner: np.ndarray  # (n,) fit of each row
+
+    @staticmethod
+    def of(arcs: list[np.ndarray]) -> _Arcs:
+        lengths = [len(a) for a in arcs]
+        counts = np.array(lengths)
+        starts = np.cumsum([0] + lengths[:-1])
+        owner = np.repeat(np.arange(len(arcs)), counts)
+        xy = np.concatenate(arcs) if len(arcs) > 1 else arcs[0]
+        return _Arcs(xy[:, 0] + 1j * xy[:, 1], starts, counts, owner)
+
+    def mean(self, values: np.ndarray) -> np.ndarray:
+        """Per-fit mean of per-row values (n,)."""
+        return np.add.reduceat(values, self.starts) / self.counts
+
+    def offsets(self, centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each row minus its fit's (complex) centre, and its length, floored at 1e-9."""
+        d = self.points - centres[self.owner]
+        return d, np.maximum(np.abs(d), 1e-9)
+
+
+def _complex(xy: np.ndarray) -> np.ndarray:
+    return xy[..., 0] + 1j * xy[..., 1]
+
+
+def _real(z: np.ndarray) -> np.ndarray:
+    return np.stack([z.real, z.imag], axis=-1)
+
+
+def circle_centers(arcs: _Arcs, radius: float, sensor: np.ndarray, iterations: int = 5) -> np.ndarray:
+    """`circle_center` of every fit in `arcs` at once: (fits, 2)."""
+    centroid = arcs.mean(arcs.points)
+    ray = centroid - complex(sensor[0], sensor[1])
+    start = centroid + (math.pi / 4.0) * radius * ray / np.maximum(np.abs(ray), 1e-9)
+    c = start
+    for _ in range(iterations):
+        d, dist = arcs.offsets(c)
+        c = c - _gauss_newton_steps(-d / dist, dist - radius, arcs.starts)
+    # a fit that wandered off (nearly straight arc, outliers) falls back to the start value
+    good = (np.abs(c - centroid) <= 2.0 * radius) & (arcs.counts >= 3)
+    return _real(np.where(good, c, start))
+
+
 def circle_center(points: np.ndarray, radius: float, sensor: np.ndarray, iterations: int = 5) -> np.ndarray:
     """Centre of a circle of known radius through the visible arc `points` (n, 2), seen from `sensor` (2,).
 
     Start: centroid pushed (pi/4) * radius away from the sensor (the mean of returns spaced evenly in bearing
     over a near half-circle); then Gauss-Newton on sum_i (|p_i - c| - radius)^2."""
-    centroid = points.mean(axis=0)
-    ray = centroid - sensor
-    start = centroid + (math.pi / 4.0) * radius * ray / max(float(np.hypot(*ray)), 1e-9)
-    if len(points) < 3:
-        return start
-    c = start
-    for _ in range(iterations):
-        d = points - c
-        dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
-        res = dist - radius
-        c = c - _gauss_newton_step(-d / dist[:, None], res)
-    # a fit that wandered off (nearly straight arc, outliers) falls back to the start value
-    return c if np.hypot(*(c - centroid)) <= 2.0 * radius else start
+    return circle_centers(_Arcs.of([points]), radius, sensor, iterations)[0]
 
 
 def robust_circle(
@@ -124,18 +184,30 @@ def robust_circle(
     return c, n_in
 
 
+def free_radii(arcs: _Arcs, centres: np.ndarray, iterations: int = 5) -> np.ndarray:
+    """`free_radius` of every fit in `arcs` at once, started at `centres` (fits, 2): (fits,)."""
+    c = _complex(np.asarray(centres, dtype=np.float64))
+    for _ in range(iterations):
+        d, dist = arcs.offsets(c)
+        u = d / dist
+        c = c - _gauss_newton_steps(
+            arcs.mean(u)[arcs.owner] - u, dist - arcs.mean(dist)[arcs.owner], arcs.starts
+        )
+    return arcs.mean(np.abs(arcs.points - c[arcs.owner]))
+
+
 def free_radius(points: np.ndarray, centre: np.ndarray, iterations: int = 5) -> float:
     """Radius of the least-squares circle (centre and radius free), started at `centre`.
 
     Variable projection: for a given centre the best radius is the mean distance, so Gauss-Newton runs on
     the centre alone, with residuals |p_i - c| - mean_j |p_j - c| (same minimum, a 2 x 2 step)."""
-    c = np.asarray(centre, dtype=np.float64).copy()
-    for _ in range(iterations):
-        d = points - c
-        dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
-        u = d / dist[:, None]
-        c = c - _gauss_newton_step(u.mean(axis=0) - u, dist - dist.mean())
-    return float(np.mean(np.hypot(*(points - c).T)))
+    return float(free_radii(_Arcs.of([points]), np.asarray(centre, dtype=np.float64)[None], iterations)[0])
+
+
+def fit_rmss(arcs: _Arcs, centres: np.ndarray, radius: float) -> np.ndarray:
+    """`fit_rms` of every fit in `arcs` at once: (fits,)."""
+    rms = np.sqrt(arcs.mean((np.abs(arcs.points - _complex(centres)[arcs.owner]) - radius) ** 2))
+    return np.where(arcs.counts >= 3, rms, 0.0)
 
 
 def fit_rms(points: np.ndarray, centre: np.ndarray, radius: float) -> float:
@@ -212,7 +284,6 @@ class TargetTracker:
         c = self.cfg
         pred = None if self.kf is None else self.kf.x[:2]
         ref, reach = (pred, c.max_jump) if pred is not None else (self.hint, c.designate_radius)
-        out = []
         if ref is None or not clusters:
             return np.zeros((0, 2))
         # Only clusters that could pass the gate, or be taken for the target soon, are worth a fit (a scan
@@ -220,29 +291,48 @@ class TargetTracker:
         limit = reach + (c.distractor_margin if pred is not None else 0.0)
         centroids = np.array([k.centroid for k in clusters])
         bound = np.hypot(*(centroids - ref).T) - np.array([k.extent for k in clusters]) - c.target_radius
-        for i in np.flatnonzero(bound <= limit):
-            k = clusters[i]
-            pts = k.points
-            near = np.hypot(*(pts - ref).T).min() - c.target_radius
-            if near > limit:
-                continue
-            sized = len(pts) >= c.min_points and c.min_width <= k.width <= c.max_width
-            centre = circle_center(pts, c.target_radius, sensor) if sized else None
-            if centre is not None and fit_rms(pts, centre, c.target_radius) <= c.max_fit_rms:
-                # enough of the arc to measure its radius: an object of another size is not the target
-                if len(pts) < 6 or abs(free_radius(pts, centre) - c.target_radius) <= c.radius_tolerance:
-                    out.append(centre)
-                continue
-            if pred is None or near > reach:
-                continue
-            centre, _ = robust_circle(pts, c.target_radius, pred, 3.0 * c.measurement_std)
-            arc = pts[np.abs(np.hypot(*(pts - centre).T) - c.target_radius) <= 3.0 * c.measurement_std]
-            if (
-                len(arc) >= max(3, c.min_points)
-                and fit_rms(arc, centre, c.target_radius) <= c.max_fit_rms
-                and (len(arc) < 6 or abs(free_radius(arc, centre) - c.target_radius) <= c.radius_tolerance)
-            ):
-                out.append(centre)
+        near_ones = [clusters[i] for i in np.flatnonzero(bound <= limit)]
+        if not near_ones:
+            return np.zeros((0, 2))
+        arcs = _Arcs.of([k.points for k in near_ones])
+        near = (
+            np.minimum.reduceat(np.abs(arcs.points - complex(ref[0], ref[1])), arcs.starts) - c.target_radius
+        )
+        widths = np.array([k.width for k in near_ones])
+        sized = (arcs.counts >= c.min_points) & (widths >= c.min_width) & (widths <= c.max_width)
+        # The size-fitting clusters' circle fits all at once (the arcs concatenated: a fixed number of numpy
+        # calls per scan instead of per cluster); the order of the clusters is kept for _one_per_body.
+        fits = np.flatnonzero(sized & (near <= limit))
+        fitted = np.zeros(len(near_ones), dtype=bool)
+        found: dict[int, np.ndarray] = {}
+        if len(fits):
+            sub = _Arcs.of([near_ones[i].points for i in fits])
+            centres = circle_centers(sub, c.target_radius, sensor)
+            ok = fit_rmss(sub, centres, c.target_radius) <= c.max_fit_rms
+            fitted[fits[ok]] = True
+            # enough of the arc to measure its radius: an object of another size is not the target
+            check = ok & (sub.counts >= 6)
+            radius_ok = np.ones(len(fits), dtype=bool)
+            if check.any():
+                six = _Arcs.of([near_ones[i].points for i in fits[check]])
+                radius = free_radii(six, centres[check])
+                radius_ok[check] = np.abs(radius - c.target_radius) <= c.radius_tolerance
+            for i, centre in zip(fits[ok & radius_ok], centres[ok & radius_ok], strict=True):
+                found[int(i)] = centre
+        if pred is not None:
+            for i in np.flatnonzero(~fitted & (near <= reach)):
+                pts = near_ones[i].points
+                centre, _ = robust_circle(pts, c.target_radius, pred, 3.0 * c.measurement_std)
+                arc = pts[np.abs(np.hypot(*(pts - centre).T) - c.target_radius) <= 3.0 * c.measurement_std]
+                if (
+                    len(arc) >= max(3, c.min_points)
+                    and fit_rms(arc, centre, c.target_radius) <= c.max_fit_rms
+                    and (
+                        len(arc) < 6 or abs(free_radius(arc, centre) - c.target_radius) <= c.radius_tolerance
+                    )
+                ):
+                    found[int(i)] = centre
+        out = [found[i] for i in sorted(found)]
         return _one_per_body(np.array(out).reshape(-1, 2), c.target_radius)
 
     def _occluders(self, cands: np.ndarray, sensor: np.ndarray) -> np.ndarray:
