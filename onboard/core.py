@@ -32,7 +32,7 @@ from onboard.clusters import ClusterConfig, segment
 from onboard.goal_source import GoalConfig, GoalSource
 from onboard.observation import ObservationSpec, build_observation
 from onboard.odometry import DiffDriveOdometry, OdometryConfig, PoseHistory
-from onboard.perception import MapStack, beams_to_odom, scan_to_points, to_body
+from onboard.perception import MapStack, base_to_odom, beams_in_base, to_body
 from onboard.policy import OnnxPolicy
 from onboard.safety import SafetyAction, SafetyConfig, SafetyGovernor, SafetyResult
 from onboard.target_tracker import TargetTracker, TrackerConfig
@@ -163,7 +163,8 @@ class OnboardCore:
             self.scan_stamp = scan.stamp if math.isfinite(scan.stamp) else self.scan_stamp
             return None
         self.scan_stamp = scan.stamp
-        self.scan_points = scan_to_points(scan, self.mount)
+        base = beams_in_base(scan, self.mount)
+        self.scan_points = base[~np.isnan(base[:, 0])]
         if not len(self.history):
             return None
         n = len(scan.ranges)
@@ -172,7 +173,7 @@ class OnboardCore:
             if scan.time_increment > 0
             else self.history.at(scan.stamp)
         )
-        beams = beams_to_odom(scan, self.mount, poses)
+        beams = base_to_odom(base, poses)
         self.maps.add(beams)
         step = max(1, n // self.cfg.report_points) if self.cfg.report_points else 0
         if step:

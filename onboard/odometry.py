@@ -108,6 +108,8 @@ class PoseHistory:
         """(3,) for a scalar stamp, (N, 3) for (N,) stamps. Raises LookupError when empty."""
         if not self._buf:
             raise LookupError("no odometry yet")
+        if np.ndim(t) == 0:
+            return np.array(self._at_scalar(float(t)))
         a = np.asarray(self._buf)
         ts = np.asarray(t, dtype=np.float64)
         tq = np.atleast_1d(ts)
@@ -124,6 +126,30 @@ class PoseHistory:
             dy = np.where(small, v * dt * np.sin(th), -v / safe_w * (np.cos(thq) - np.cos(th)))
             out[ahead] = np.stack([x + dx, y + dy, thq], axis=-1)
         return out[0] if ts.ndim == 0 else out
+
+    def _at_scalar(self, t: float) -> tuple[float, float, float]:
+        """`at` for one stamp in plain floats, with np.interp's arithmetic: the core asks three times a cycle,
+        mostly for the newest sample, and converting the buffer to an array costs more than the answer."""
+        buf = self._buf
+        t_last, x, y, th, v, w = buf[-1]
+        if t > t_last:
+            dt = min(t - t_last, self.max_extrapolation)
+            thq = th + w * dt
+            if abs(w) < 1e-9:
+                return x + v * dt * math.cos(th), y + v * dt * math.sin(th), thq
+            return x + v / w * (math.sin(thq) - math.sin(th)), y - v / w * (math.cos(thq) - math.cos(th)), thq
+        if t == t_last:
+            return x, y, th
+        if t <= buf[0][0]:
+            return buf[0][1], buf[0][2], buf[0][3]
+        j = len(buf) - 2
+        while buf[j][0] > t:  # newest first: queries are mostly recent
+            j -= 1
+        lo, hi = buf[j], buf[j + 1]
+        if lo[0] == t:
+            return lo[1], lo[2], lo[3]
+        span = hi[0] - lo[0]
+        return tuple((hi[k] - lo[k]) / span * (t - lo[0]) + lo[k] for k in (1, 2, 3))
 
     def pose_at(self, t: float) -> Pose2D:
         x, y, theta = self.at(t)

@@ -31,10 +31,27 @@ def beam_mask(scan: LaserScan) -> np.ndarray:
         return np.isfinite(r) & (r >= scan.range_min) & (r <= scan.range_max)
 
 
+def beams_in_base(scan: LaserScan, mount: Pose2D) -> np.ndarray:
+    """(beams, 2) every beam's return in base_link, NaN rows for invalid beams (the beam order kept)."""
+    ok = beam_mask(scan)
+    a = scan.angle_min + scan.angle_increment * np.arange(ok.size)
+    r = np.where(ok, np.asarray(scan.ranges, dtype=np.float64), np.nan)
+    return mount.apply(np.stack([r * np.cos(a), r * np.sin(a)], axis=-1))
+
+
 def scan_to_points(scan: LaserScan, mount: Pose2D) -> np.ndarray:
     """(N, 2) valid returns in base_link: the laser frame taken through the lidar's mounting pose."""
     a, r = valid_returns(scan)
     return mount.apply(np.stack([r * np.cos(a), r * np.sin(a)], axis=-1))
+
+
+def base_to_odom(base: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """(beams, 2) base_link points -> odom, through the robot pose (3,) or one pose per beam (beams, 3)."""
+    p = np.asarray(poses, dtype=np.float64)
+    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
+    return np.stack(
+        [p[..., 0] + c * base[:, 0] - s * base[:, 1], p[..., 1] + s * base[:, 0] + c * base[:, 1]], axis=-1
+    )
 
 
 def beams_to_odom(scan: LaserScan, mount: Pose2D, poses: np.ndarray) -> np.ndarray:
@@ -42,15 +59,7 @@ def beams_to_odom(scan: LaserScan, mount: Pose2D, poses: np.ndarray) -> np.ndarr
     the
     beam order). `poses` is the robot pose (3,) at scan.stamp, or (beams, 3), one per beam
     (stamp + i * time_increment), which undoes the robot's motion during one revolution."""
-    ok = beam_mask(scan)
-    a = scan.angle_min + scan.angle_increment * np.arange(ok.size)
-    r = np.where(ok, np.asarray(scan.ranges, dtype=np.float64), np.nan)
-    base = mount.apply(np.stack([r * np.cos(a), r * np.sin(a)], axis=-1))
-    p = np.asarray(poses, dtype=np.float64)
-    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
-    return np.stack(
-        [p[..., 0] + c * base[:, 0] - s * base[:, 1], p[..., 1] + s * base[:, 0] + c * base[:, 1]], axis=-1
-    )
+    return base_to_odom(beams_in_base(scan, mount), poses)
 
 
 def rasterize(points: np.ndarray, spec: ObservationSpec) -> np.ndarray:
@@ -100,16 +109,23 @@ class MapStack:
         return len(self._scans)
 
     def add(self, points_odom: np.ndarray) -> None:
-        self._scans.append(np.asarray(points_odom, dtype=np.float64).reshape(-1, 2))
+        pts = np.asarray(points_odom, dtype=np.float64).reshape(-1, 2)
+        self._scans.append(pts[~np.isnan(pts).any(axis=1)])  # NaN rows never mark a cell
 
     def grids(self, pose: np.ndarray) -> np.ndarray:
-        """(K, H, W) occupancy in the base_link frame of `pose` (x, y, theta in odom); zeros when empty."""
+        """(K, H, W) occupancy in the base_link frame of `pose` (x, y, theta in odom); zeros when empty.
+
+        `stack_grids` cell for cell, on the K frames' valid points concatenated (one transform and one
+        scatter for the stack, no NaN padding to a common length)."""
         spec = self.spec
-        if not self._scans:
-            return np.zeros((spec.frames, spec.grid_h, spec.grid_w), dtype=np.float32)
-        frames = [self._scans[0]] * (spec.frames - len(self._scans)) + list(self._scans)
-        n = max(len(f) for f in frames)
-        padded = np.full((spec.frames, max(n, 1), 2), np.nan)
-        for k, f in enumerate(frames):
-            padded[k, : len(f)] = f
-        return stack_grids(padded, pose, spec)
+        grid = np.zeros(spec.frames * spec.grid_h * spec.grid_w, dtype=np.float32)
+        if self._scans:
+            frames = [self._scans[0]] * (spec.frames - len(self._scans)) + list(self._scans)
+            frame = np.repeat(np.arange(spec.frames), [len(f) for f in frames])
+            body = to_body(np.concatenate(frames), np.asarray(pose, dtype=np.float64))
+            i = np.floor((body[:, 0] - spec.x_min) / spec.resolution)
+            j = np.floor((body[:, 1] - spec.y_min) / spec.resolution)
+            inside = (i >= 0) & (i < spec.grid_h) & (j >= 0) & (j < spec.grid_w)
+            cell = (frame[inside] * spec.grid_h + i[inside].astype(np.int64)) * spec.grid_w
+            grid[cell + j[inside].astype(np.int64)] = 1.0
+        return grid.reshape(spec.frames, spec.grid_h, spec.grid_w)

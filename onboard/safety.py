@@ -108,8 +108,21 @@ def path_distances(points: np.ndarray, v: np.ndarray, w: np.ndarray, half_width:
 
 
 def path_distance(points: np.ndarray, v: float, w: float, half_width: float) -> float:
-    """`path_distances` for one command."""
-    return float(path_distances(points, np.array([v]), np.array([w]), half_width)[0])
+    """`path_distances` for one command, with the same formulas on (N,) arrays: the governor calls this
+    twice a cycle, and the (commands x points) broadcasting costs more than the arithmetic for one command."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if pts.size == 0:
+        return math.inf
+    x, y = (pts[:, 0], pts[:, 1]) if v >= 0.0 else (-pts[:, 0], pts[:, 1])
+    va, wa = abs(v), (w if v >= 0.0 else -w)
+    if abs(wa) < 1e-6 or va > 1e3 * abs(wa):
+        s = x[(np.abs(y) <= half_width) & (x >= 0.0)]
+    else:
+        r = va / wa
+        dy = y - r
+        on = np.abs(np.hypot(x, dy) - abs(r)) <= half_width
+        s = abs(r) * np.mod(np.arctan2(x[on], -dy[on] if r > 0 else dy[on]), 2.0 * np.pi)
+    return float(s.min()) if s.size else math.inf
 
 
 class SafetyGovernor:
