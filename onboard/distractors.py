@@ -20,7 +20,9 @@ def _inv2(s: np.ndarray) -> np.ndarray:
     """(..., 2, 2) symmetric positive definite -> inverse, closed form."""
     a, b, d = s[..., 0, 0], s[..., 0, 1], s[..., 1, 1]
     det = a * d - b * b
-    return np.stack([np.stack([d, -b], -1), np.stack([-b, a], -1)], -2) / det[..., None, None]
+    out = np.empty_like(s)
+    out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = d, -b, -b, a
+    return out / det[..., None, None]
 
 
 class Distractors:
@@ -29,6 +31,7 @@ class Distractors:
         self.p0 = np.diag([measurement_std**2] * 2 + [init_speed_std**2] * 2)
         self.accel_var = accel_std**2
         self.timeout = timeout
+        self._q_memo: dict[float, np.ndarray] = {}
         self.clear()
 
     def clear(self) -> None:
@@ -46,7 +49,13 @@ class Distractors:
         if len(self.x) and dt > 0:
             f = np.eye(4)
             f[0, 2] = f[1, 3] = dt
-            q = Q_discrete_white_noise(2, dt, self.accel_var, block_size=2, order_by_dim=False)
+            q = self._q_memo.get(dt)
+            if q is None:  # memoised: a scan period repeats every cycle
+                if len(self._q_memo) > 64:
+                    self._q_memo.clear()
+                q = self._q_memo[dt] = Q_discrete_white_noise(
+                    2, dt, self.accel_var, block_size=2, order_by_dim=False
+                )
             self.x = self.x @ f.T
             self.P = f @ self.P @ f.T + q
         self.t = max(self.t, stamp)

@@ -125,6 +125,13 @@ class _Arcs:
         xy = np.concatenate(arcs) if len(arcs) > 1 else arcs[0]
         return _Arcs(xy[:, 0] + 1j * xy[:, 1], starts, counts, owner)
 
+    def subset(self, keep: np.ndarray) -> _Arcs:
+        """The fits where `keep` (fits,) is True, in their order."""
+        counts = self.counts[keep]
+        starts = np.cumsum(counts) - counts
+        owner = np.repeat(np.arange(len(counts)), counts)
+        return _Arcs(self.points[keep[self.owner]], starts, counts, owner)
+
     def mean(self, values: np.ndarray) -> np.ndarray:
         """Per-fit mean of per-row values (n,)."""
         return np.add.reduceat(values, self.starts) / self.counts
@@ -230,6 +237,7 @@ class TargetTracker:
         self.last_seen = -math.inf
         self.hint: np.ndarray | None = None
         self.last_distance2: float | None = None  # Mahalanobis d^2 of the last accepted lidar measurement
+        self._q_memo: dict[float, np.ndarray] = {}
         self.distractors = Distractors(
             cfg.measurement_std, cfg.accel_std, cfg.init_speed_std, cfg.lost_timeout
         )
@@ -260,18 +268,35 @@ class TargetTracker:
         self.kf.F = np.array(
             [[1.0, 0.0, dt, 0.0], [0.0, 1.0, 0.0, dt], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
         )
-        self.kf.Q = Q_discrete_white_noise(2, dt, self.cfg.accel_std**2, block_size=2, order_by_dim=False)
+        self.kf.Q = self._q(dt)
         self.kf.predict()
         self.t = stamp
+
+    def _q(self, dt: float) -> np.ndarray:
+        """Process noise over dt; memoised, as a scan period repeats every cycle (read-only: shared)."""
+        q = self._q_memo.get(dt)
+        if q is None:
+            if len(self._q_memo) > 64:
+                self._q_memo.clear()
+            q = Q_discrete_white_noise(2, dt, self.cfg.accel_std**2, block_size=2, order_by_dim=False)
+            q.setflags(write=False)
+            self._q_memo[dt] = q
+        return q
 
     def mahalanobis2(self, z: np.ndarray, r: np.ndarray) -> float:
         y = z - self.H @ self.kf.x
         s = self.H @ self.kf.P @ self.H.T + r
         return float(y @ np.linalg.solve(s, y))
 
+    def _mahalanobis2_all(self, zs: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """`mahalanobis2` of (M, 2) measurements with one covariance, by the closed-form 2 x 2 inverse."""
+        y0, y1 = (zs - self.kf.x[:2]).T
+        (a, b), (_, d) = (self.kf.P[:2, :2] + r).tolist()
+        return (d * y0 * y0 - 2.0 * b * y0 * y1 + a * y1 * y1) / (a * d - b * b)
+
     def _update(self, z: np.ndarray, r: np.ndarray) -> None:
         self.kf.update(z, R=r)
-        speed = float(np.hypot(*self.kf.x[2:]))
+        speed = math.hypot(self.kf.x[2], self.kf.x[3])
         if speed > self.cfg.max_speed:
             self.kf.x[2:] *= self.cfg.max_speed / speed
 
@@ -300,25 +325,24 @@ class TargetTracker:
         )
         widths = np.array([k.width for k in near_ones])
         sized = (arcs.counts >= c.min_points) & (widths >= c.min_width) & (widths <= c.max_width)
-        # The size-fitting clusters' circle fits all at once (the arcs concatenated: a fixed number of numpy
-        # calls per scan instead of per cluster); the order of the clusters is kept for _one_per_body.
+        # The circle fits of the size-fitting clusters all at once (their arcs concatenated: a fixed number
+        # of numpy calls per scan instead of per cluster); the order of the clusters is kept for
+        # _one_per_body.
         fits = np.flatnonzero(sized & (near <= limit))
         fitted = np.zeros(len(near_ones), dtype=bool)
         found: dict[int, np.ndarray] = {}
         if len(fits):
-            sub = _Arcs.of([near_ones[i].points for i in fits])
+            sub = arcs.subset(sized & (near <= limit))
             centres = circle_centers(sub, c.target_radius, sensor)
             ok = fit_rmss(sub, centres, c.target_radius) <= c.max_fit_rms
             fitted[fits[ok]] = True
             # enough of the arc to measure its radius: an object of another size is not the target
             check = ok & (sub.counts >= 6)
-            radius_ok = np.ones(len(fits), dtype=bool)
+            radius_ok = ~check
             if check.any():
-                six = _Arcs.of([near_ones[i].points for i in fits[check]])
-                radius = free_radii(six, centres[check])
+                radius = free_radii(sub.subset(check), centres[check])
                 radius_ok[check] = np.abs(radius - c.target_radius) <= c.radius_tolerance
-            for i, centre in zip(fits[ok & radius_ok], centres[ok & radius_ok], strict=True):
-                found[int(i)] = centre
+            found = dict(zip(fits[ok & radius_ok].tolist(), centres[ok & radius_ok], strict=True))
         if pred is not None:
             for i in np.flatnonzero(~fitted & (near <= reach)):
                 pts = near_ones[i].points
@@ -366,7 +390,7 @@ class TargetTracker:
         self.predict(stamp)
         self.distractors.predict(stamp)
         r = self.kf.R
-        d2 = np.array([self.mahalanobis2(z, r) for z in cands]).reshape(-1)
+        d2 = self._mahalanobis2_all(cands, r)
         d2[np.hypot(*(cands - self.kf.x[:2]).T) > self.cfg.max_jump] = np.inf
         d2[self._occluders(cands, sensor)] = np.inf
         d2[d2 > self.cfg.gate_chi2] = np.inf
@@ -422,8 +446,7 @@ class TargetTracker:
         if dt > 0:
             f = np.eye(4)
             f[0, 2] = f[1, 3] = dt
-            q = Q_discrete_white_noise(2, dt, self.cfg.accel_std**2, block_size=2, order_by_dim=False)
-            x, p = f @ x, f @ p @ f.T + q
+            x, p = f @ x, f @ p @ f.T + self._q(dt)
         return TargetEstimate(
             now, float(x[0]), float(x[1]), float(x[2]), float(x[3]), p, self.status(now), "odom"
         )
@@ -431,16 +454,18 @@ class TargetTracker:
 
 def _one_per_body(centres: np.ndarray, radius: float) -> np.ndarray:
     """Merge (mean) centres closer than `radius`: two bodies of that radius are at least 2 radius apart, so
-    these are one body whose arc a dropped return or a range jump cut into two clusters."""
-    out: list[list[np.ndarray]] = []
-    for c in centres:
-        for group in out:
-            if np.hypot(*(c - group[0])) < radius:
-                group.append(c)
+    these are one body whose arc a dropped return or a range jump cut into two clusters. (A handful of
+    centres: plain floats.)"""
+    groups: list[list[tuple[float, float]]] = []
+    for x, y in centres.tolist():
+        for group in groups:
+            if math.hypot(x - group[0][0], y - group[0][1]) < radius:
+                group.append((x, y))
                 break
         else:
-            out.append([c])
-    return np.array([np.mean(g, axis=0) for g in out]).reshape(-1, 2)
+            groups.append([(x, y)])
+    means = [(sum(p[0] for p in g) / len(g), sum(p[1] for p in g) / len(g)) for g in groups]
+    return np.array(means).reshape(-1, 2)
 
 
 def _share_out(cost: np.ndarray, first: np.ndarray) -> np.ndarray:
@@ -451,10 +476,12 @@ def _share_out(cost: np.ndarray, first: np.ndarray) -> np.ndarray:
     taken = np.full(n_tracks, -1)
     if not m:
         return taken
-    tier = np.repeat(np.where(first, 0, 1), m)
+    flat = cost.ravel()
+    pairs = np.flatnonzero(np.isfinite(flat))  # only gated pairs can be taken
+    tier = np.repeat(np.where(first, 0, 1), m)[pairs]
     used = np.zeros(m, dtype=bool)
-    for idx in np.lexsort((cost.ravel(), tier)):
-        i, j = divmod(int(idx), m)
-        if np.isfinite(cost[i, j]) and taken[i] < 0 and not used[j]:
+    for idx in pairs[np.lexsort((flat[pairs], tier))].tolist():
+        i, j = divmod(idx, m)
+        if taken[i] < 0 and not used[j]:
             taken[i], used[j] = j, True
     return taken
