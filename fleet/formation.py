@@ -13,10 +13,11 @@ is chosen again and goals do not flap from one plan to the next as scan noise mo
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
-from fleet.potential_field import FieldState, PotentialField
+from fleet.potential_field import FieldConfig, FieldState, PotentialField, ally_repulsion
 from msgs.config import param
 
 
@@ -35,11 +36,8 @@ def choose_points(field: PotentialField, state: FieldState, n: int, cfg: Formati
     shape = (grid.cells, grid.cells)
     # Each point's F_ra and keep-apart disc are added as small precomputed stamps on full-grid arrays, so a
     # point costs a window of the grid, not a pass over it.
-    res = grid.resolution
-    ally_stamp = _stamp(field.cfg.ally_radius, res, field.ally_cost)
-    apart_stamp = _stamp(field.cfg.separation, res, lambda d: np.where(d < field.cfg.separation, np.inf, 0.0))
-    hold_stamp = _stamp(cfg.hold_radius, res,
-                        lambda d: cfg.hold_weight * np.clip(1.0 - d / cfg.hold_radius, 0.0, None))
+    ally_stamp, apart_stamp = _ally_and_apart(field.cfg, grid.resolution)
+    hold_stamp = _hold_stamp(cfg.hold_radius, cfg.hold_weight, grid.resolution)
     bonus = np.zeros(shape)
     for p in () if previous is None else np.asarray(previous, dtype=np.float64).reshape(-1, 2):
         _apply(bonus, hold_stamp, _cell(grid, p), np.maximum)
@@ -62,6 +60,24 @@ def choose_points(field: PotentialField, state: FieldState, n: int, cfg: Formati
                 _apply(target, ally_stamp, ij, np.add)
                 _apply(target, apart_stamp, ij, np.add)
     return grid.flat_to_xy(np.array(chosen, dtype=np.int64)).reshape(-1, 2)
+
+
+# The stamps depend on frozen configs alone: memoised (read-only arrays) instead of rebuilt every plan.
+@lru_cache(maxsize=16)
+def _ally_and_apart(cfg: FieldConfig, res: float) -> tuple[np.ndarray, np.ndarray]:
+    """F_ra's stamp and the keep-apart stamp."""
+    ally = _stamp(cfg.ally_radius, res, lambda d: ally_repulsion(d, cfg, res))
+    apart = _stamp(cfg.separation, res, lambda d: np.where(d < cfg.separation, np.inf, 0.0))
+    for a in (ally, apart):
+        a.setflags(write=False)
+    return ally, apart
+
+
+@lru_cache(maxsize=16)
+def _hold_stamp(radius: float, weight: float, res: float) -> np.ndarray:
+    stamp = _stamp(radius, res, lambda d: weight * np.clip(1.0 - d / radius, 0.0, None))
+    stamp.setflags(write=False)
+    return stamp
 
 
 def _stamp(radius: float, res: float, fn) -> np.ndarray:

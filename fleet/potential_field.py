@@ -61,6 +61,13 @@ class FieldConfig:
         return max(self.comfort_min, self.target_radius + self.clearance)
 
 
+def ally_repulsion(distance: np.ndarray, cfg: FieldConfig, resolution: float) -> np.ndarray:
+    """`PotentialField.ally_cost` for a config and grid resolution."""
+    d = np.maximum(distance, 0.5 * resolution)
+    reach = cfg.ally_radius
+    return np.where(d < reach, cfg.w_ally * (1.0 / d - 1.0 / reach), 0.0)
+
+
 @dataclass(frozen=True, slots=True)
 class FieldState:
     """One plan's field. `band_*` arrays describe the comfort-annulus cells, in the order of `band_idx`."""
@@ -108,7 +115,10 @@ class PotentialField:
         flat_labels = labels.ravel()
         seeds = np.unique(flat_labels[self._seed_idx])
         seeds = seeds[seeds > 0]
-        reachable = np.isin(labels, seeds) if len(seeds) else np.zeros_like(free)
+        # a lookup table over the labels: np.isin sorts the whole grid for a handful of seed labels
+        in_seeds = np.zeros(flat_labels.max() + 1, dtype=bool)
+        in_seeds[seeds] = True
+        reachable = in_seeds[labels]
         idx = self.band_idx
         admissible = reachable.ravel()[idx] & ~(moving & self._in_cone[idx])
         if seen is not None:
@@ -122,9 +132,7 @@ class PotentialField:
 
     def ally_cost(self, distance: np.ndarray) -> np.ndarray:
         """F_ra at the given distances (m) from a chosen point: F_ro's shape, zero from `ally_radius` on."""
-        d = np.maximum(distance, 0.5 * self.grid.resolution)
-        reach = self.cfg.ally_radius
-        return np.where(d < reach, self.cfg.w_ally * (1.0 / d - 1.0 / reach), 0.0)
+        return ally_repulsion(distance, self.cfg, self.grid.resolution)
 
     def fallback(self, state: FieldState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(idx, cost, admissible) over every cell outside the keep-out: where to look if the band is full."""
