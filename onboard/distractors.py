@@ -80,6 +80,8 @@ class Distractors:
 
     def spawn(self, z: np.ndarray, stamp: float, with_target: bool) -> None:
         n = len(z)
+        if not n:
+            return
         self.x = np.concatenate([self.x, np.column_stack([z, np.zeros((n, 2))])])
         self.P = np.concatenate([self.P, np.broadcast_to(self.p0, (n, 4, 4))])
         self.seen = np.concatenate([self.seen, np.full(n, stamp)])
@@ -90,5 +92,7 @@ class Distractors:
         alive = stamp - self.seen <= self.timeout
         if keep is not None:
             alive &= keep
+        if alive.all():
+            return
         self.x, self.P = self.x[alive], self.P[alive]
         self.seen, self.coexisted = self.seen[alive], self.coexisted[alive]
