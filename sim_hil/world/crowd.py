@@ -37,9 +37,11 @@ class SocialForceParams:
     accel_max: float = 3.0  # m/s^2, people do not jerk
     arrive_distance: float = 0.6  # m: slow down inside this distance of the goal
     sidestep: float = 0.5  # tangential share of the repulsion from a circle ahead (see the module docstring)
-    # m: the repulsion from a robot's body acts as if the body were this much larger, so people walk past a
-    # machine with room to spare instead of brushing it; the projection still uses the true body, so nobody
-    # is pushed aside by a robot that drives into them (that stays the robot's collision)
+    # m: for pedestrians (agents 1..), the repulsion from a robot's body acts as if the body were this much
+    # larger, so people walk past a machine with room to spare instead of brushing it; the projection still
+    # uses the true body, so nobody is pushed aside by a robot that drives into them (that stays the robot's
+    # collision). Agent 0, the target, is exempt: the person being followed walks its route next to its
+    # followers and does not shy away from them.
     robot_clearance: float = 0.15
     projection_iterations: int = 3
 
@@ -123,8 +125,8 @@ def social_force_step(
     circles = np.concatenate([pillars, bodies], axis=1)
     if circles.shape[1]:
         rx, ry, d = _circle_vectors(px, py, circles[..., 0], circles[..., 1])
-        extra = np.concatenate([np.zeros(pillars.shape[:2]), np.full(bodies.shape[:2], p.robot_clearance)], 1)
-        gap = d - (circles[..., 2] + extra)[:, None, :] - radius[:, :, None]
+        gap = d - circles[:, None, :, 2] - radius[:, :, None]
+        gap[:, 1:, pillars.shape[1]:] -= p.robot_clearance
         real = circles[:, None, :, 2] > 0
         cx_, cy_ = _repulsion(
             rx, ry, d, gap, p.agent_strength, p.agent_range, real, hx, hy, p.anisotropy, p.sidestep
