@@ -302,4 +302,8 @@ class OdriveCanMotors:
                 and axis.state != op.STATE_CLOSED_LOOP
                 and now - self._armed_at > self.cfg.arm_timeout
             ):
-                self._fault(f"{axis.name}: not in closed loop ({axis.state_name()})")
+                if axis.error:  # it left closed loop because of an error: name the error, not the symptom
+                    names = "|".join(op.axis_error_names(axis.error, self.cfg.firmware))
+                    self._fault(f"{axis.name}: axis error {names}")
+                else:
+                    self._fault(f"{axis.name}: not in closed loop ({axis.state_name()})")

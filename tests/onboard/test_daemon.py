@@ -56,26 +56,36 @@ def rig(tmp_path):
         },
     )
     daemon = OnboardDaemon(cfg, notifier=SystemdNotifier(str(tmp_path / "notify"), watchdog_usec=200_000))
-    stop = threading.Event()
+    stop_loop, stop_listening = threading.Event(), threading.Event()
     daemon.open()
-    thread = threading.Thread(target=daemon.run, args=(stop,), daemon=True)
+    thread = threading.Thread(target=daemon.run, args=(stop_loop,), daemon=True)
     thread.start()
     messages: list[str] = []
 
-    def drain() -> list[str]:
-        while True:
+    def listen() -> None:
+        # Read every datagram as systemd does: the kernel queues only net.unix.max_dgram_qlen (often 10) of
+        # them, and an unread queue would block the daemon's sends, its control loop and its close().
+        while not stop_listening.is_set():
             try:
                 messages.append(notify.recv(4096).decode())
             except TimeoutError:
-                return messages
+                continue
+
+    listener = threading.Thread(target=listen, name="notify-listener", daemon=True)
+    listener.start()
+
+    def drain() -> list[str]:
+        return messages
 
     try:
         yield daemon, lidar, pair, drain
     finally:
-        stop.set()
+        stop_loop.set()
         daemon.wake.set()
         thread.join(timeout=5.0)
         daemon.close()
+        stop_listening.set()
+        listener.join(timeout=1.0)
         can.stop()
         lidar.stop()
         notify.close()

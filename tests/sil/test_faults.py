@@ -9,9 +9,11 @@ Wheel "zero" is what the emulated ODrive axes drive toward: a Set_Input_Vel of 0
 from __future__ import annotations
 
 import json
+import time
 
 import pytest
 
+from msgs.messages import RobotMode
 from sim_hil.sil.faults import parse_fault
 from sim_hil.sil.run import SilConfig, SilRun
 
@@ -20,9 +22,12 @@ LIDAR_STOP_BOUND = 3 * SCAN_PERIOD  # issue 9: wheels at zero within 3 scan peri
 FALLBACK_BOUND = 0.5  # s after the plan goes stale, issue 9
 LEASE = 2.0  # s: the coordinator's robot_lease
 MIN_TEAM_SCORE = 80.0  # percent, issue 8's bar for the fleet's following score
+UNTIL_DEADLINE = 20.0  # s: how long a run may go on waiting for the event it is judged by
 
 
-def run_with_faults(tmp_path, robots: int, duration: float, faults: list[str], **kw) -> dict:
+def run_with_faults(tmp_path, robots: int, duration: float, faults: list[str], until=None, **kw) -> dict:
+    """Run `duration` s; then, if `until(sil)` is given, on until it holds or UNTIL_DEADLINE more seconds pass
+    (a loaded CI machine starts a process seconds later: wait on the event, not on a fixed sleep)."""
     cfg = SilConfig(
         robots=robots,
         out=tmp_path,
@@ -32,6 +37,9 @@ def run_with_faults(tmp_path, robots: int, duration: float, faults: list[str], *
     )
     with SilRun(cfg) as sil:
         sil.run_for(duration)
+        deadline = time.monotonic() + UNTIL_DEADLINE
+        while until is not None and not until(sil) and time.monotonic() < deadline:
+            sil.run_for(0.5)
         result = sil.finish()
     print("\n" + json.dumps({"faults": result["faults"], "processes": result["processes"]}, indent=1))
     return result
@@ -82,7 +90,13 @@ def test_motor_faults_stop_the_robot_name_the_fault_and_hold_until_release(tmp_p
 
 @pytest.mark.slow
 def test_coordinator_killed_robots_follow_locally_then_take_the_new_plan(tmp_path):
-    result = run_with_faults(tmp_path, 2, 9.0, ["coordinator-kill@2:3"])
+    def all_back_on_plan(sil) -> bool:
+        restarts = [a.cleared for a in sil.fault_clock.applied if a.fault.kind == "coordinator-kill"]
+        return bool(restarts) and restarts[0] is not None and all(
+            sil.tap.first_mode(rid, restarts[0], RobotMode.FOLLOW_PLAN) is not None for rid in ("r0", "r1")
+        )
+
+    result = run_with_faults(tmp_path, 2, 9.0, ["coordinator-kill@2:3"], until=all_back_on_plan)
     row = by_kind(result)["coordinator-kill"]
     for rid in ("r0", "r1"):
         fallback = row["fallback_after_stale_s"][rid]
