@@ -66,7 +66,9 @@ class SystemdNotifier:
         if self._sock is None:
             return False
         try:
-            self._sock.sendto("\n".join(assignments).encode("utf-8"), _address(self.notify_socket))
+            # MSG_DONTWAIT: a full notify queue (a reader that stalled) must never stall the control loop
+            self._sock.sendto("\n".join(assignments).encode("utf-8"), socket.MSG_DONTWAIT,
+                              _address(self.notify_socket))
         except OSError as exc:
             if not self._failed:
                 log.warning("systemd notify failed socket=%s error=%s (further failures not logged)",

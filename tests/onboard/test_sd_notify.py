@@ -119,3 +119,13 @@ def test_gate_without_a_watchdog_never_pings_and_rejects_nonsense():
     assert not WatchdogGate(None).cycle(True, 0.0)
     with pytest.raises(ValueError):
         WatchdogGate(0.0)
+
+
+def test_a_full_notify_queue_never_blocks_the_caller(tmp_path):
+    path = str(tmp_path / "full")
+    listener = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    listener.bind(path)  # never read: the kernel's queue fills after a few datagrams
+    notifier = SystemdNotifier(path, watchdog_usec=200_000)
+    results = [notifier.status(f"cycle {i}") for i in range(200)]  # a blocking send would hang here
+    assert results[0] and not results[-1]  # sent until the queue was full, then reported as not sent
+    listener.close()
