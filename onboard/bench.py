@@ -2,14 +2,17 @@
 
 A synthetic room (walls, a few pillars, a walking target) is scanned with 360 beams; each cycle runs
 `OnboardCore.step` with an ONNX policy and records every stage with time.perf_counter. The network's inference
-alone is also timed in onnxruntime and, when torch is installed, in torch eager on the same architecture.
+alone is also timed in onnxruntime and, where torch and `models` are installed (not on a robot), in torch
+eager by `python -m models.policy_timing` in a separate process, so `onboard` itself never imports torch.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
-import tempfile
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -40,20 +43,13 @@ def _room_ranges(pose: np.ndarray, target: np.ndarray, beams: int) -> np.ndarray
     return r.astype(np.float32)
 
 
-def _policy_model(spec: ObservationSpec, tmp: Path) -> tuple[Path, object | None]:
-    """The shipped model if there is one, else a random actor of the reference shape (needs torch)."""
-    torch_model = None
-    try:
-        from onboard.reference_actor import build_actor, export_actor
-
-        torch_model = build_actor(spec)
-    except ImportError:
-        pass
-    if SHIPPED_MODEL.exists():
-        return SHIPPED_MODEL, torch_model
-    if torch_model is None:
-        raise SystemExit("no models/shipped/policy.onnx and no torch to export a random model")
-    return export_actor(torch_model, spec, tmp / "random_actor.onnx"), torch_model
+def _torch_p50_ms(iterations: int) -> float | None:
+    """The same network in torch eager (models.policy_timing), or None where torch or models is missing."""
+    if importlib.util.find_spec("torch") is None or importlib.util.find_spec("models") is None:
+        return None
+    out = subprocess.run([sys.executable, "-m", "models.policy_timing", "--iterations", str(iterations)],
+                         capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])["policy_torch_ms_p50"]
 
 
 def _pct(x: list[float], q: float) -> float:
@@ -62,69 +58,56 @@ def _pct(x: list[float], q: float) -> float:
 
 def run(iterations: int = 2000, warmup: int = 100, beams: int = 360) -> dict:
     spec = ObservationSpec()
-    with tempfile.TemporaryDirectory() as tmp:
-        model_path, torch_model = _policy_model(spec, Path(tmp))
-        policy = OnnxPolicy(model_path, spec)
-        cfg = OnboardConfig(target_hint=(1.5, 0.0))
-        core = OnboardCore(cfg, spec, policy)
-        dt, r, b = 0.1, cfg.odometry.wheel_radius, cfg.odometry.track_width
-        pose = np.array([0.0, 0.0, 0.0])
-        wl = wr = 0.0
-        v, w = 0.3, 0.2
-        stage: dict[str, list[float]] = {s: [] for s in STAGES}
-        total: list[float] = []
-        for k in range(warmup + iterations):
-            t = k * dt
-            target = np.array([1.5 + 0.3 * math.sin(0.1 * t), 0.3 * math.cos(0.1 * t)])
-            # the robot drives a gentle arc around the room's centre (the bench measures time, not behaviour)
-            pose = np.array(
-                [pose[0] + v * dt * math.cos(pose[2]), pose[1] + v * dt * math.sin(pose[2]), pose[2] + w * dt]
-            )
-            if abs(pose[0]) > 3.0 or abs(pose[1]) > 2.5:
-                pose = np.array([0.0, 0.0, pose[2]])
-            wl += (v - 0.5 * w * b) / r * dt
-            wr += (v + 0.5 * w * b) / r * dt
-            scan = LaserScan(t, -math.pi, 2.0 * math.pi / beams, 0.1, 10.0, _room_ranges(pose, target, beams))
-            ws = WheelState(t, wl, wr, (v - 0.5 * w * b) / r, (v + 0.5 * w * b) / r)
-            est = TargetEstimate(
-                t, float(target[0]), float(target[1]), 0.0, 0.0, np.eye(4) * 0.01, TargetStatus.TRACKING
-            )
-            plan = FormationPlan(
-                t, k, "single", est, (cfg.robot_id,), np.array([[target[0] - 1.0, target[1]]])
-            )
-            t0 = time.perf_counter()
-            out = core.step(scan, ws, plan, est, t, clock=time.perf_counter)
-            t1 = time.perf_counter()
-            if k >= warmup:
-                total.append(t1 - t0)
-                for s in STAGES:
-                    stage[s].append(out.stage_s[s])
-        obs = build_observation(
-            spec, core.maps.grids(core.history.at(t)), np.zeros((spec.goal_history, 2)), np.zeros(2)
+    if not SHIPPED_MODEL.exists():
+        raise SystemExit(f"no shipped model at {SHIPPED_MODEL}")
+    policy = OnnxPolicy(SHIPPED_MODEL, spec)
+    cfg = OnboardConfig(target_hint=(1.5, 0.0))
+    core = OnboardCore(cfg, spec, policy)
+    dt, r, b = 0.1, cfg.odometry.wheel_radius, cfg.odometry.track_width
+    pose = np.array([0.0, 0.0, 0.0])
+    wl = wr = 0.0
+    v, w = 0.3, 0.2
+    stage: dict[str, list[float]] = {s: [] for s in STAGES}
+    total: list[float] = []
+    for k in range(warmup + iterations):
+        t = k * dt
+        target = np.array([1.5 + 0.3 * math.sin(0.1 * t), 0.3 * math.cos(0.1 * t)])
+        # the robot drives a gentle arc around the room's centre (the bench measures time, not behaviour)
+        pose = np.array(
+            [pose[0] + v * dt * math.cos(pose[2]), pose[1] + v * dt * math.sin(pose[2]), pose[2] + w * dt]
         )
-        batched = {k: v[None] for k, v in obs.items()}
-        ort_t = []
-        for _ in range(warmup + iterations):
-            t0 = time.perf_counter()
-            policy.raw(batched)
-            ort_t.append(time.perf_counter() - t0)
-        torch_p50 = None
-        if torch_model is not None:
-            import torch
-
-            torch.set_num_threads(1)
-            feeds = [torch.from_numpy(batched[n]) for n in ("maps", "goals", "velocity")]
-            tt = []
-            with torch.inference_mode():
-                for _ in range(warmup + iterations // 4):
-                    t0 = time.perf_counter()
-                    torch_model(*feeds)
-                    tt.append(time.perf_counter() - t0)
-            torch_p50 = _pct(tt[warmup:], 50)
+        if abs(pose[0]) > 3.0 or abs(pose[1]) > 2.5:
+            pose = np.array([0.0, 0.0, pose[2]])
+        wl += (v - 0.5 * w * b) / r * dt
+        wr += (v + 0.5 * w * b) / r * dt
+        scan = LaserScan(t, -math.pi, 2.0 * math.pi / beams, 0.1, 10.0, _room_ranges(pose, target, beams))
+        ws = WheelState(t, wl, wr, (v - 0.5 * w * b) / r, (v + 0.5 * w * b) / r)
+        est = TargetEstimate(
+            t, float(target[0]), float(target[1]), 0.0, 0.0, np.eye(4) * 0.01, TargetStatus.TRACKING
+        )
+        plan = FormationPlan(
+            t, k, "single", est, (cfg.robot_id,), np.array([[target[0] - 1.0, target[1]]])
+        )
+        t0 = time.perf_counter()
+        out = core.step(scan, ws, plan, est, t, clock=time.perf_counter)
+        t1 = time.perf_counter()
+        if k >= warmup:
+            total.append(t1 - t0)
+            for s in STAGES:
+                stage[s].append(out.stage_s[s])
+    obs = build_observation(
+        spec, core.maps.grids(core.history.at(t)), np.zeros((spec.goal_history, 2)), np.zeros(2)
+    )
+    batched = {k: v[None] for k, v in obs.items()}
+    ort_t = []
+    for _ in range(warmup + iterations):
+        t0 = time.perf_counter()
+        policy.raw(batched)
+        ort_t.append(time.perf_counter() - t0)
     result: dict = {
         "beams": beams,
         "iterations": iterations,
-        "model": str(model_path.name),
+        "model": SHIPPED_MODEL.name,
         "total_ms_p50": _pct(total, 50),
         "total_ms_p99": _pct(total, 99),
     }
@@ -132,14 +115,7 @@ def run(iterations: int = 2000, warmup: int = 100, beams: int = 360) -> dict:
         result[f"{s}_ms_p50"] = _pct(stage[s], 50)
         result[f"{s}_ms_p99"] = _pct(stage[s], 99)
     result["policy_ort_ms_p50"] = _pct(ort_t[warmup:], 50)
-    result["policy_torch_ms_p50"] = torch_p50
-    result["torch_model"] = (
-        "same network"
-        if torch_model is not None and not SHIPPED_MODEL.exists()
-        else "reference architecture, random weights"
-        if torch_model is not None
-        else None
-    )
+    result["policy_torch_ms_p50"] = _torch_p50_ms(iterations // 4)
     return result
 
 

@@ -12,10 +12,8 @@ coordinator at `plan_rate_hz`. Beside it, where the wall time went: onboard core
 
 from __future__ import annotations
 
-import tempfile
 import time
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 import numpy as np
 
@@ -57,16 +55,10 @@ def fleet_bench(cfg: BenchConfig) -> dict:
     sc = load_scenario("crowd")
     sc = replace(sc, pedestrians=replace(sc.pedestrians, count=cfg.pedestrians))
     spec = ObservationSpec()
-    with tempfile.TemporaryDirectory() as tmp:
-        if SHIPPED_MODEL.exists():
-            model, which = SHIPPED_MODEL, "shipped"
-        else:
-            from onboard.reference_actor import build_actor, export_actor
-
-            model = export_actor(build_actor(spec), spec, Path(tmp) / "random_actor.onnx")
-            which = "random actor"
-        ff = FastFleet(sc, seed=cfg.seed, n_robots=cfg.robots,
-                       cfg=FastFleetConfig(plan_rate_hz=cfg.plan_rate_hz, model_path=str(model)), spec=spec)
+    if not SHIPPED_MODEL.exists():
+        raise SystemExit(f"no shipped model at {SHIPPED_MODEL}")
+    fleet_cfg = FastFleetConfig(plan_rate_hz=cfg.plan_rate_hz, model_path=str(SHIPPED_MODEL))
+    ff = FastFleet(sc, seed=cfg.seed, n_robots=cfg.robots, cfg=fleet_cfg, spec=spec)
     ff.run(1.0)  # first plans, numba kernels, onnxruntime warm-up
     onboard, fleet = [0.0], [0.0]
     for core in ff.robots:
@@ -80,7 +72,7 @@ def fleet_bench(cfg: BenchConfig) -> dict:
     plans = ff.stats.plans - plans0
     return {
         "fleet_realtime_factor": round(cfg.fleet_seconds / wall, 2),
-        "fleet_policy": which,
+        "fleet_policy": SHIPPED_MODEL.name,
         "fleet_plan_rate_hz": cfg.plan_rate_hz,
         "fleet_onboard_ms_per_robot_step": round(1e3 * onboard[0] / (n * ff.world.n_robots), 3),
         "fleet_coordinator_ms_per_call": round(1e3 * fleet[0] / max(1, n // ff._plan_every), 3),

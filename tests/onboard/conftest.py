@@ -1,4 +1,5 @@
-"""Shared fixtures: a small randomly initialised actor (3D-CNN + LSTM) exported under the policy contract."""
+"""Shared fixtures: the training package's actor (3D-CNN + LSTM), randomly initialised, exported under the
+policy contract by `models.export` (tests may use torch; `onboard` itself never does)."""
 
 import warnings
 
@@ -12,8 +13,11 @@ from onboard.odometry import OdometryConfig
 
 
 def _export(tmp_path_factory, name: str, metadata_spec: ObservationSpec | None):
-    pytest.importorskip("torch")
-    from onboard.reference_actor import build_actor, export_actor
+    torch = pytest.importorskip("torch")
+    from models.export import export_onnx
+    from models.networks import Actor
+    from onboard.observation import spec_to_json
+    from onboard.policy import SPEC_METADATA_KEY
 
     spec = ObservationSpec()
     path = tmp_path_factory.mktemp("models") / name
@@ -21,7 +25,9 @@ def _export(tmp_path_factory, name: str, metadata_spec: ObservationSpec | None):
         warnings.simplefilter(
             "ignore"
         )  # torch's exporter warns about the LSTM batch size; the batch is 1 here
-        export_actor(build_actor(spec, seed=1), spec, path, metadata_spec=metadata_spec)
+        torch.manual_seed(1)
+        meta = {SPEC_METADATA_KEY: spec_to_json(metadata_spec)} if metadata_spec else None
+        export_onnx(Actor(spec), spec, path, metadata=meta)
     return path
 
 

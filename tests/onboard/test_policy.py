@@ -64,10 +64,11 @@ def test_policy_accepts_its_own_spec_and_acts_inside_the_ranges(actor_onnx):
 def test_onnx_matches_torch_on_the_same_weights(actor_onnx):
     import torch
 
-    from onboard.reference_actor import build_actor
+    from models.networks import Actor
 
     spec = ObservationSpec()
-    model = build_actor(spec, seed=1)
+    torch.manual_seed(1)
+    model = Actor(spec).eval()
     rng = np.random.default_rng(1)
     obs = build_observation(
         spec,
