@@ -36,9 +36,9 @@ from msgs.messages import (
     TargetStatus,
 )
 from msgs.zenoh_session import TypedPublisher, TypedSubscriber, ZenohSettings, declare_alive, open_session
+from tests.loopback import WAIT, wait_for
 
 FLEET = "daemon"
-WAIT = 10.0  # s: deadline for what must happen; a test fails only if it never does
 TARGET = (3.0, 0.0)
 HALF_WIDTH = 2.5  # the corridor's walls at y = +-2.5 m
 
@@ -49,13 +49,6 @@ def free_endpoint() -> str:
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
-def wait_for(predicate, timeout: float = WAIT) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return bool(predicate())
 
 
 def corridor_points() -> np.ndarray:

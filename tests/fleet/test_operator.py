@@ -2,7 +2,6 @@
 
 import socket
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -34,6 +33,7 @@ from msgs.zenoh_session import (
     open_session,
     serve_json,
 )
+from tests.loopback import wait_for
 
 FLEET = "ops"
 NOW = 1_700_000_100.0
@@ -45,13 +45,6 @@ def free_endpoint() -> str:
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
-def wait_for(predicate, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return predicate()
 
 
 def report(robot_id, age, mode=RobotMode.FOLLOW_PLAN, safety_reason="", faults=()):

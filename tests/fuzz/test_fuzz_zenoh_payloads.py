@@ -4,9 +4,7 @@ well-formed message sent after them still arrives."""
 
 import dataclasses
 import logging
-import socket
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -23,25 +21,14 @@ from msgs.messages import (
     TargetStatus,
 )
 from msgs.zenoh_session import TypedSubscriber, ZenohSettings, open_session
+from tests.loopback import free_port, wait_for
 
 FLEET = "fuzz"
-WAIT = 10.0  # s: deadline for what must happen
 N_RANDOM = 150  # random payloads per source, besides the structured ones below
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
-def wait_for(predicate, timeout: float = WAIT) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return predicate()
 
 
 def report(robot_id: str) -> RobotReport:

@@ -2,7 +2,6 @@
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import textwrap
@@ -28,24 +27,13 @@ from msgs.zenoh_session import (
     serve_json,
     zenoh_config,
 )
+from tests.loopback import WAIT, free_port, wait_for
 
 FLEET = "test"
-WAIT = 10.0  # s: deadline for things that must happen; a test fails only if they never do
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
-def wait_for(predicate, timeout: float = WAIT) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return predicate()
 
 
 @pytest.fixture

@@ -20,21 +20,13 @@ from sim_hil.devices.ld06_emulator import Ld06Emulator
 from sim_hil.devices.odrive_emulator import CLOSED_LOOP, OdrivePair
 from sim_hil.devices.slcan_adapter import SlcanOdrive
 from sim_hil.sil.run import endpoint
-
-WAIT = 10.0
+from tests.loopback import wait_for
 
 
 def room(angles: np.ndarray, _now: float) -> np.ndarray:
     return np.full(len(angles), 3.0)  # a round room, 3 m in every direction
 
 
-def wait_for(predicate, timeout: float = WAIT) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return predicate()
 
 
 @pytest.fixture

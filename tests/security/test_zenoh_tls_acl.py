@@ -8,10 +8,8 @@ an honest peer started at the same moment) keeps arriving, and the forbidden one
 """
 
 import shutil
-import socket
 import subprocess
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -40,29 +38,18 @@ from msgs.zenoh_session import (
     serve_json,
     zenoh_config,
 )
+from tests.loopback import WAIT, free_port, wait_for
 
 TLS_DIR = Path(__file__).resolve().parents[2] / "systemd" / "tls"
 SHIPPED = {role: TLS_DIR / f"zenoh-{role}-tls.json5" for role in ("robot", "coordinator", "operator")}
 FLEET = "default"  # the fleet the shipped access_control block names
-WAIT = 10.0  # s: deadline for what must happen
 CONTROL = 20  # allowed messages that must arrive while the forbidden one is being sent
 
 pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="make-certs.sh needs openssl")
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
-def wait_for(predicate, timeout: float = WAIT) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return predicate()
 
 
 def make_certs(out: Path, *names: str) -> None:
