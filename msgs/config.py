@@ -86,7 +86,9 @@ def from_mapping(cls: type[T], mapping: dict, prefix: str = "") -> T:
     unknown = sorted(set(mapping) - set(fields))
     if unknown:
         where = f" in [{prefix}]" if prefix else ""
-        raise ConfigError(f"unknown key(s){where}: {', '.join(unknown)} (allowed: {', '.join(sorted(fields))})")
+        raise ConfigError(
+            f"unknown key(s){where}: {', '.join(unknown)} (allowed: {', '.join(sorted(fields))})"
+        )
     kwargs = {}
     for name, value in mapping.items():
         key = f"{prefix}.{name}" if prefix else name
@@ -113,13 +115,12 @@ def load_toml(cls: type[T], path: str | Path) -> T:
 
 def replace_checked(cfg: T, **overrides: Any) -> T:
     """`dataclasses.replace` with the same validation (for CLI flags that override file values)."""
-    merged = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
-    for key, value in overrides.items():
-        if key not in merged:
-            raise ConfigError(f"unknown key: {key}")
     fields = {f.name: f for f in dataclasses.fields(cfg)}
     hints = typing.get_type_hints(type(cfg))
+    merged = {name: getattr(cfg, name) for name in fields}
     for key, value in overrides.items():
+        if key not in fields:
+            raise ConfigError(f"unknown key: {key}")
         coerced = _coerce(key, hints[key], value)
         _check_range(key, fields[key].metadata, coerced)
         merged[key] = coerced

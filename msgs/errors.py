@@ -6,4 +6,6 @@ class DecodeError(ValueError):
 
 
 class ConfigError(ValueError):
-    """A configuration value is missing, of the wrong type or outside its allowed range; the message names the key."""
+    """A configuration value is missing, of the wrong type or outside its allowed range.
+
+    The message names the dotted key and, for a range, the allowed interval."""

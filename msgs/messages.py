@@ -145,7 +145,9 @@ class CommandKind(IntEnum):
 
 @dataclass(frozen=True, slots=True)
 class FleetCommand:
-    """A command to one robot (`robot_id`) or to all (`robot_id == ""`). x, y: fleet frame, for DESIGNATE_TARGET."""
+    """A command to one robot (`robot_id`) or to all (`robot_id == ""`).
+
+    x, y: fleet frame, used by DESIGNATE_TARGET."""
 
     stamp: float
     kind: CommandKind

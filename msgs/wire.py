@@ -46,6 +46,11 @@ TYPE_IDS: dict[type, int] = {
     FleetCommand: 7,
 }
 _TYPES = {v: k for k, v in TYPE_IDS.items()}
+# the f64 fields at the head of a LaserScan and a TargetEstimate body, in wire order (docs/protocol.md)
+_SCAN_SCALARS = (
+    "stamp", "angle_min", "angle_increment", "range_min", "range_max", "time_increment", "scan_time"
+)
+_TARGET_SCALARS = ("stamp", "x", "y", "vx", "vy")
 
 
 class _Writer:
@@ -150,7 +155,7 @@ def _w_target(w: _Writer, m: TargetEstimate) -> None:
 
 
 def _r_target(r: _Reader) -> TargetEstimate:
-    stamp, x, y, vx, vy = (r.f64(f) for f in ("target.stamp", "target.x", "target.y", "target.vx", "target.vy"))
+    stamp, x, y, vx, vy = (r.f64(f"target.{f}") for f in _TARGET_SCALARS)
     cov = np.array([r.f64(f"target.covariance[{i}]") for i in range(16)]).reshape(4, 4)
     status = r.enum(TargetStatus, "target.status")
     return TargetEstimate(stamp, x, y, vx, vy, cov, status, r.string("target.frame_id"))
@@ -166,7 +171,7 @@ def _r_pose(r: _Reader, name: str) -> Pose2D:
 
 def _write_body(w: _Writer, m) -> None:
     if isinstance(m, LaserScan):
-        w.f64(m.stamp, m.angle_min, m.angle_increment, m.range_min, m.range_max, m.time_increment, m.scan_time)
+        w.f64(*(getattr(m, f) for f in _SCAN_SCALARS))
         w.string(m.frame_id)
         w.array(m.ranges, "<f4")
         w.array(m.intensities, "<f4")
@@ -214,8 +219,7 @@ def _write_body(w: _Writer, m) -> None:
 
 def _read_body(r: _Reader, kind: type):
     if kind is LaserScan:
-        names = ("stamp", "angle_min", "angle_increment", "range_min", "range_max", "time_increment", "scan_time")
-        s, amin, ainc, rmin, rmax, tinc, st = (r.f64(n) for n in names)
+        s, amin, ainc, rmin, rmax, tinc, st = (r.f64(n) for n in _SCAN_SCALARS)
         frame = r.string("frame_id")
         ranges = r.array("<f4", "ranges", allow_posinf=True)
         intens = r.array("<f4", "intensities")
@@ -270,7 +274,7 @@ def _read_body(r: _Reader, kind: type):
 
 
 def encode(message) -> bytes:
-    """Message -> bytes. Raises TypeError for an unknown type, ValueError for a message that cannot be sent."""
+    """Message -> bytes. TypeError for an unknown type; ValueError for a message that cannot be sent."""
     type_id = TYPE_IDS.get(type(message))
     if type_id is None:
         raise TypeError(f"no wire format for {type(message).__name__}")
@@ -300,7 +304,8 @@ def decode(payload: bytes | bytearray | memoryview, expect: type | None = None):
     if expect is not None and kind is not expect:
         raise DecodeError(f"expected {expect.__name__}, got {kind.__name__}")
     if length != len(buf) - HEADER.size:
-        raise DecodeError(f"{kind.__name__}: header says {length} body bytes, payload has {len(buf) - HEADER.size}")
+        have = len(buf) - HEADER.size
+        raise DecodeError(f"{kind.__name__}: header says {length} body bytes, payload has {have}")
     r = _Reader(buf[HEADER.size:], kind.__name__)
     msg = _read_body(r, kind)
     r.end()

@@ -18,8 +18,8 @@ from msgs import (
     TargetEstimate,
     TargetStatus,
     WheelState,
+    wire,
 )
-from msgs import wire
 
 fin = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
 ident = st.from_regex(r"[A-Za-z0-9_\-]{1,16}", fullmatch=True)
@@ -55,8 +55,8 @@ def reports(draw):
 def plans(draw):
     ids = tuple(draw(st.lists(ident, max_size=10)))
     goals = np.array(draw(arrays(len(ids), 2))).reshape(len(ids), 2)
-    return FormationPlan(draw(fin), draw(st.integers(0, 2**32 - 1)), draw(st.sampled_from(["potential", "fixed"])),
-                         draw(targets()), ids, goals)
+    mode = draw(st.sampled_from(["potential", "fixed"]))
+    return FormationPlan(draw(fin), draw(st.integers(0, 2**32 - 1)), mode, draw(targets()), ids, goals)
 
 
 messages = st.one_of(
