@@ -28,6 +28,7 @@ soak: $(STAMP)
 	$(BIN)/follow-sim run $(SOAK_ARGS)
 
 test: $(STAMP)
+	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 
 lint: $(STAMP)
