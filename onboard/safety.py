@@ -6,8 +6,12 @@ reports which rule acted (`SafetyAction`). Rules, in order:
  1. ESTOP     a latched e-stop holds zero until `release()`;
  2. STOP      a non-finite command or input, or any required input older than its timeout: zero, immediately;
  3. LIMIT     velocity limits, then acceleration limits against the last output;
- 4. SLOWDOWN  an obstacle on the path within the slow-down distance scales v down;
- 5. STOP      an obstacle on the path within the stopping distance d(v) = v*T + v^2 / (2 a) + margin zeroes v
+ 4. SLOWDOWN  an obstacle on the path within the slow-down distance scales v down; and anything in the front
+              half-plane caps v at the speed that can still stop short of it, d(v) <= gap - near_margin
+              (a person stepping in beside the path is not on the arc yet, but is where the arc goes next:
+              people close in sideways faster than a robot at full speed can brake);
+ 5. STOP      an obstacle on the path within the stopping distance d(v) = v*T + v^2 / (2 a) + margin, or
+              anything ahead too close to stop short of at any speed, zeroes v
               (w stays: the round robot can turn in place away from it).
 Stops (2, 5) are immediate, not rate-limited: the acceleration limit governs every other output.
 "Path" is the arc the command drives, swept by the robot's radius plus a margin, from the latest raw scan.
@@ -64,6 +68,14 @@ class SafetyConfig:
         0.6, "slow-down zone extends this far beyond the stopping distance", "m", lo=0.0, hi=10.0
     )
     slowdown_ratio: float = param(0.5, "v is scaled by this inside the slow-down zone", lo=0.0, hi=1.0)
+    closing_speed: float = param(
+        0.5, "speed at which anything ahead is assumed to come towards the robot (people walk into its way)",
+        "m/s", lo=0.0, hi=3.0,
+    )
+    near_margin: float = param(
+        0.05, "v is capped so that d(v) stays this much short of anything in the front half-plane", "m",
+        lo=0.0, hi=2.0,
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,6 +91,25 @@ def stopping_distance(v, reaction_time: float, decel: float):
     Works on floats and arrays."""
     v = abs(v)
     return v * reaction_time + v * v / (2.0 * decel)
+
+
+def stoppable_speed(distance: float, reaction_time: float, decel: float, closing: float = 0.0) -> float:
+    """The largest v with d(v) + u * (T + v / a) <= distance: the robot stops (`stopping_distance`) before
+    something coming towards it at `closing` speed u closes the rest of the gap."""
+    b = reaction_time + closing / decel
+    c = closing * reaction_time - distance
+    if c >= 0.0:
+        return 0.0
+    return decel * (math.sqrt(b * b - 2.0 * c / decel) - b)
+
+
+def front_gap(points: np.ndarray, robot_radius: float) -> float:
+    """Distance from the robot's body to the closest of `points` (N, 2, base_link) ahead of its centre
+    (x > 0); inf where none is."""
+    ahead = points[points[:, 0] > 0.0]
+    if not len(ahead):
+        return math.inf
+    return float(np.sqrt((ahead * ahead).sum(axis=1)).min()) - robot_radius
 
 
 def path_distances(points: np.ndarray, v: np.ndarray, w: np.ndarray, half_width: float) -> np.ndarray:
@@ -197,8 +228,19 @@ class SafetyGovernor:
         if vc > 0.0 and s_obst <= d_stop + c.slowdown_distance:
             vc *= c.slowdown_ratio
             action, reason = SafetyAction.SLOWDOWN, f"obstacle:{s_obst:.2f}m"
-        va = min(max(vc, self.last_v - c.a_max * dt), self.last_v + c.a_max * dt)
+        near_stop = ""
+        if vc > 0.0:
+            gap = front_gap(pts, c.robot_radius)
+            v_near = stoppable_speed(gap - c.near_margin, c.reaction_time, c.a_max, c.closing_speed)
+            if v_near == 0.0:
+                near_stop = f"near:{gap:.2f}m"
+            elif vc > v_near:
+                vc = v_near
+                action, reason = SafetyAction.SLOWDOWN, f"near:{gap:.2f}m"
         wa = min(max(wc, self.last_w - c.alpha_max * dt), self.last_w + c.alpha_max * dt)
+        if near_stop:
+            return self._out(0.0, min(max(wa, -c.w_max), c.w_max), SafetyAction.STOP, near_stop, now)
+        va = min(max(vc, self.last_v - c.a_max * dt), self.last_v + c.a_max * dt)
         if (va, wa) != (vc, wc) and action is SafetyAction.PASS:
             action, reason = SafetyAction.LIMIT, "acceleration"
         va = min(max(va, c.v_min), c.v_max)

@@ -4,7 +4,14 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from onboard.safety import SafetyAction, SafetyConfig, SafetyGovernor, path_distance, stopping_distance
+from onboard.safety import (
+    SafetyAction,
+    SafetyConfig,
+    SafetyGovernor,
+    path_distance,
+    stoppable_speed,
+    stopping_distance,
+)
 
 CFG = SafetyConfig()
 FAR_WALL = np.array([[8.0, y] for y in np.linspace(-3, 3, 30)])  # nothing near: only limits act
@@ -117,3 +124,40 @@ def test_path_distance_follows_the_arc_not_the_heading():
     assert path_distance(np.array([[1.0, -1.0]]), 0.5, 0.5, 0.25) == math.inf
     # straight: the point behind is not on the path, the one ahead is
     assert path_distance(np.array([[-1.0, 0.0], [2.0, 0.1]]), 0.5, 0.0, 0.25) == 2.0
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(0.01, 5.0), st.floats(0.0, 1.0), st.floats(0.1, 5.0), st.floats(0.0, 2.0))
+def test_stoppable_speed_stops_short_of_something_closing_in(distance, reaction, decel, closing):
+    v = stoppable_speed(distance, reaction, decel, closing)
+    used = stopping_distance(v, reaction, decel) + closing * (reaction + v / decel)
+    if closing * reaction >= distance:
+        assert v == 0.0
+    else:
+        assert v > 0.0 and math.isclose(used, distance, rel_tol=1e-9, abs_tol=1e-12)
+
+
+def test_a_person_beside_the_path_ahead_caps_speed_and_one_behind_does_not():
+    # 0.3 m to the side of a straight path (off the swept band) and 0.3 m ahead: not on the arc, but close
+    # enough that a person there can step into it faster than the robot brakes from 0.7 m/s.
+    beside = np.array([[0.3, CFG.robot_radius + 0.3]])
+    gov = SafetyGovernor(CFG)
+    gov.last_v, gov.last_time = 0.7, 0.0
+    out = gov.step(0.7, 0.0, 0.1, beside, fresh(0.1))
+    gap = math.hypot(*beside[0]) - CFG.robot_radius
+    cap = stoppable_speed(gap - CFG.near_margin, CFG.reaction_time, CFG.a_max, CFG.closing_speed)
+    assert out.action is SafetyAction.SLOWDOWN and out.reason.startswith("near:")
+    assert math.isclose(out.v, max(cap, 0.7 - CFG.a_max * 0.1))
+    behind = -beside
+    gov2 = SafetyGovernor(CFG)
+    gov2.last_v, gov2.last_time = 0.7, 0.0
+    assert gov2.step(0.7, 0.0, 0.1, behind, fresh(0.1)).v == 0.7
+
+
+def test_something_touching_the_front_stops_at_once_but_lets_the_robot_turn_away():
+    touching = np.array([[0.1, CFG.robot_radius]])  # beside the front, inside the near margin
+    gov = SafetyGovernor(CFG)
+    gov.last_v, gov.last_w, gov.last_time = 0.5, 0.0, 0.0
+    out = gov.step(0.5, 1.0, 0.1, touching, fresh(0.1))
+    assert out.action is SafetyAction.STOP and out.reason.startswith("near:")
+    assert out.v == 0.0 and out.w == CFG.alpha_max * 0.1
