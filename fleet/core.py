@@ -3,6 +3,17 @@
 FleetCore.step(reports, now) runs target fusion, the target-centred map, the potential field, the iterative
 formation and the assignment (or one of the paper's baselines instead of field and formation) and returns a
 FormationPlan in the fleet frame. No clock, sockets or threads: the caller passes `now`.
+
+Search: when no robot has seen the target for longer than the fusion's `lost_timeout`, the fused track is
+LOST, and the coordinator keeps planning around the fused estimate (the plan's target carries status LOST:
+a search plan; `event=search_begin` / `search_end` / `search_timeout` in the log) until the target has gone
+unseen for `search_timeout`; then it publishes no plan, as it does for a track never seen. The estimate goes
+on being predicted by the fusion's constant-velocity model (its covariance growing), not held: a person who
+walks behind a wall mostly walks on, the robots' own trackers coast with the same model, and the estimate is
+the prior each robot's tracker re-designates on (onboard.core), within its `designate_radius` (1 m): held at
+the spot where the track went LOST, it falls that far behind a person walking at 0.35 m/s within 3 s. The
+formation around the estimate puts the robots where the potential field's visibility term wants them: with a
+clear line to the predicted target, round the occluder.
 """
 
 from __future__ import annotations
@@ -41,6 +52,9 @@ class FleetConfig:
                                   hi=60.0)
     max_report_lead: float = param(0.2, "reports stamped this far after plan time (clock skew) are ignored",
                                    "s", lo=0.0, hi=60.0)
+    search_timeout: float = param(
+        10.0, "plans go on around the predicted target (a search, target status LOST) until no robot has "
+        "seen it for this long; then no plan (at most fusion.lost_timeout: no search)", "s", lo=0.0, hi=120.0)
     fusion: FusionConfig = param(FusionConfig(), "target fusion")
     map: TargetMapConfig = param(TargetMapConfig(), "target-centred obstacle map")
     field: FieldConfig = param(FieldConfig(), "potential field and admissible goals")
@@ -72,6 +86,7 @@ class FleetCore:
         self._heading: float | None = None
         self._slots: dict[str, np.ndarray] = {}  # robot id -> last formation point, target frame
         self._mapped: dict[str, float] = {}  # robot id -> stamp of its last report put in the map
+        self.searching = False  # the last plan was a search plan (target LOST, within search_timeout)
 
     def set_mode(self, mode: str) -> None:
         if mode not in MODES:
@@ -80,10 +95,10 @@ class FleetCore:
 
     def step(self, reports: Sequence[RobotReport], now: float) -> FormationPlan | None:
         """The plan at `now`, or None when there is nothing to plan: no fresh report, or no target track
-        (never seen, or LOST)."""
+        (never seen, or unseen for longer than search_timeout)."""
         fresh = self._fresh(reports, now)
         target = self.fusion.step([r.target for r in fresh], now)
-        if not fresh or target is None or target.status is TargetStatus.LOST:
+        if not fresh or target is None or not self._plannable(target, now):
             return None
         active = [r for r in fresh if r.mode not in _INACTIVE]
         robots = np.array([[r.pose.x, r.pose.y] for r in active]).reshape(-1, 2)
@@ -122,6 +137,22 @@ class FleetCore:
         self.last = PlanSnapshot(target_pose, occupancy, state, points_t, robots_t, goals_t)
         return FormationPlan(now, self.seq, self.mode, target, tuple(r.robot_id for r in active),
                              target_pose.apply(goals_t).reshape(-1, 2))
+
+    def _plannable(self, target: TargetEstimate, now: float) -> bool:
+        """Tracked, occluded, or LOST and searched for: unseen for at most search_timeout."""
+        lost = target.status is TargetStatus.LOST
+        unseen = now - self.fusion.last_measured
+        if lost and unseen > self.cfg.search_timeout:
+            if self.searching:
+                log.warning("event=search_timeout unseen_s=%.2f x=%.2f y=%.2f", unseen, target.x, target.y)
+            self.searching = False
+            return False
+        if lost and not self.searching:
+            log.warning("event=search_begin unseen_s=%.2f x=%.2f y=%.2f", unseen, target.x, target.y)
+        elif self.searching and not lost:
+            log.warning("event=search_end status=%s x=%.2f y=%.2f", target.status.name, target.x, target.y)
+        self.searching = lost
+        return True
 
     def _fresh(self, reports: Sequence[RobotReport], now: float) -> list[RobotReport]:
         """The newest report per robot, if recent, sorted by robot id."""

@@ -35,6 +35,7 @@ from onboard.odometry import DiffDriveOdometry, OdometryConfig, PoseHistory
 from onboard.perception import MapStack, base_to_odom, beams_in_base, to_body
 from onboard.policy import OnnxPolicy
 from onboard.safety import SafetyAction, SafetyConfig, SafetyGovernor, SafetyResult
+from onboard.scan_motion import ScanMotion
 from onboard.target_tracker import TargetTracker, TrackerConfig
 
 STAGES = ("odometry", "perception", "tracking", "goal", "policy", "safety", "report")
@@ -120,6 +121,8 @@ class OnboardCore:
         self.goal_history: deque[np.ndarray] = deque(maxlen=self.spec.goal_history)
         self.scan_stamp: float | None = None
         self.scan_points: np.ndarray | None = None  # latest raw scan, base_link
+        self.scan_motion = ScanMotion()
+        self.scan_speeds: np.ndarray | None = None  # how fast each of scan_points moves, None = unknown
         self.scan_fleet: np.ndarray = np.zeros((0, 2), dtype=np.float32)
         self.odom_stamp: float | None = None
         self._fleet_target_stamp = -math.inf
@@ -160,11 +163,15 @@ class OnboardCore:
             return None
         if not (math.isfinite(scan.stamp) and np.all(~np.isnan(scan.ranges))):
             self.scan_points = np.array([[math.nan, math.nan]])  # the governor stops on it
+            self.scan_speeds = None
+            self.scan_motion.reset()
             self.scan_stamp = scan.stamp if math.isfinite(scan.stamp) else self.scan_stamp
             return None
         self.scan_stamp = scan.stamp
         base = beams_in_base(scan, self.mount)
-        self.scan_points = base[~np.isnan(base[:, 0])]
+        valid = ~np.isnan(base[:, 0])
+        self.scan_points = base[valid]
+        self.scan_speeds = None
         if not len(self.history):
             return None
         n = len(scan.ranges)
@@ -174,6 +181,8 @@ class OnboardCore:
             else self.history.at(scan.stamp)
         )
         beams = base_to_odom(base, poses)
+        robot = self.history.at(scan.stamp)
+        self.scan_speeds = self.scan_motion.update(self.scan_points, beams[valid], robot[:2], scan.stamp)
         self.maps.add(beams)
         step = max(1, n // self.cfg.report_points) if self.cfg.report_points else 0
         if step:
@@ -197,7 +206,8 @@ class OnboardCore:
             fleet_target is not None
             and fleet_target.stamp > self._fleet_target_stamp
             and now - fleet_target.stamp <= self.cfg.fleet_target_timeout
-            and fleet_target.status in (TargetStatus.TRACKING, TargetStatus.OCCLUDED)
+            # LOST reaches a robot only in a search plan (fleet.core): the prior a lost track re-designates on
+            and fleet_target.status in (TargetStatus.TRACKING, TargetStatus.OCCLUDED, TargetStatus.LOST)
         ):
             self._fleet_target_stamp = fleet_target.stamp
             self._fuse_fleet_target(fleet_target)
@@ -270,7 +280,7 @@ class OnboardCore:
             stamps["plan"] = goal.source_stamp
         elif goal.mode is RobotMode.FOLLOW_LOCAL:
             stamps["target"] = goal.source_stamp
-        res = self.governor.step(pv, pw, now, self.scan_points, stamps)
+        res = self.governor.step(pv, pw, now, self.scan_points, stamps, self.scan_speeds)
         left, right = self.odometry.wheel_speeds(res.v, res.w)
         mark("safety")
         if res.action is SafetyAction.ESTOP:
