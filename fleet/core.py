@@ -97,7 +97,10 @@ class FleetCore:
         """The plan at `now`, or None when there is nothing to plan: no fresh report, or no target track
         (never seen, or unseen for longer than search_timeout)."""
         fresh = self._fresh(reports, now)
-        target = self.fusion.step([r.target for r in fresh], now)
+        estimates = [r.target for r in fresh]
+        if self.fusion.lost(now):
+            estimates = self._off_robots(fresh)
+        target = self.fusion.step(estimates, now)
         if not fresh or target is None or not self._plannable(target, now):
             return None
         active = [r for r in fresh if r.mode not in _INACTIVE]
@@ -153,6 +156,24 @@ class FleetCore:
             log.warning("event=search_end status=%s x=%.2f y=%.2f", target.status.name, target.x, target.y)
         self.searching = lost
         return True
+
+    def _off_robots(self, fresh: list[RobotReport]) -> list[TargetEstimate | None]:
+        """The robots' estimates, less those inside another robot's body (centres closer than robot_radius +
+        target_radius / 2: the bodies cannot overlap, half the target's radius allows for pose errors). Used
+        to restart a LOST track only: the restart takes any TRACKING estimate ungated, and a robot whose own
+        track coasted long unseen takes the nearest target-sized body in its gate, in a search often a robot
+        of the formation (seen in the fast fleet)."""
+        xy = np.array([[r.pose.x, r.pose.y] for r in fresh])
+        reach = self.cfg.field.robot_radius + 0.5 * self.cfg.field.target_radius
+        out = []
+        for i, r in enumerate(fresh):
+            if r.target is None:
+                out.append(None)
+                continue
+            d = np.hypot(*(xy - r.target.position).T)
+            d[i] = np.inf
+            out.append(None if (d < reach).any() else r.target)
+        return out
 
     def _fresh(self, reports: Sequence[RobotReport], now: float) -> list[RobotReport]:
         """The newest report per robot, if recent, sorted by robot id."""

@@ -78,6 +78,10 @@ class TargetFusion:
         return TargetEstimate(now, float(x[0]), float(x[1]), float(x[2]), float(x[3]),
                               self.kf.P.copy(), self._status(now))
 
+    def lost(self, now: float) -> bool:
+        """A track was started, and has gone without a measurement for longer than lost_timeout."""
+        return self.kf is not None and self._status(now) is TargetStatus.LOST
+
     def _status(self, now: float) -> TargetStatus:
         if self.last_measured is None or now - self.last_measured > self.cfg.lost_timeout:
             return TargetStatus.LOST

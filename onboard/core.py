@@ -206,12 +206,21 @@ class OnboardCore:
             fleet_target is not None
             and fleet_target.stamp > self._fleet_target_stamp
             and now - fleet_target.stamp <= self.cfg.fleet_target_timeout
-            # LOST reaches a robot only in a search plan (fleet.core): the prior a lost track re-designates on
-            and fleet_target.status in (TargetStatus.TRACKING, TargetStatus.OCCLUDED, TargetStatus.LOST)
+            and self._fleet_target_usable(fleet_target.status, now)
         ):
             self._fleet_target_stamp = fleet_target.stamp
             self._fuse_fleet_target(fleet_target)
         return self.tracker.estimate(now)
+
+    def _fleet_target_usable(self, status: TargetStatus, now: float) -> bool:
+        """A tracked or occluded fleet estimate always; a search plan's (LOST: no robot sees the target,
+        fleet.core) only into a track that still coasts. On a lost track it would re-designate, and a
+        designation takes the nearest target-sized body within designate_radius of it: while the target is
+        hidden, that is another robot of the formation around the estimate (seen in the fast fleet). The
+        lost track coasts on instead, and its gate takes the target where it comes out."""
+        if status in (TargetStatus.TRACKING, TargetStatus.OCCLUDED):
+            return True
+        return status is TargetStatus.LOST and self.tracker.status(now) is TargetStatus.OCCLUDED
 
     def _fuse_fleet_target(self, ft: TargetEstimate) -> None:
         inv = self.anchor.inverse()

@@ -10,6 +10,7 @@ run, and the figure each one is judged by (docs/faults.md).
     robot-kill                      SIGKILL the robot's process (a power loss)
     robot-join                      power up a robot that stood dormant in the world and start its process
     link-cut                        the robot's zenoh link to the rest stops for DURATION s (default 4)
+    target-occlude                  no lidar sees the target for DURATION s (default 5), as if behind a wall
 
 Bus-off over slcan: python-can's slcan interface reports no controller state (no error frames), so what the
 driver sees of an adapter in bus-off is silence from both axes while its transmits go nowhere; `can-busoff`
@@ -38,9 +39,11 @@ log = logging.getLogger(__name__)
 
 LIDAR = ("lidar-unplug", "lidar-stall", "lidar-garbage")
 MOTOR = ("can-heartbeat", "can-busoff", "axis-error")
-KINDS = (*LIDAR, *MOTOR, "release", "coordinator-kill", "robot-kill", "robot-join", "link-cut")
-FLEET_WIDE = ("release", "coordinator-kill")
-DEFAULT_DURATION = {"coordinator-kill": 3.0, "link-cut": 4.0}
+KINDS = (
+    *LIDAR, *MOTOR, "release", "coordinator-kill", "robot-kill", "robot-join", "link-cut", "target-occlude"
+)
+FLEET_WIDE = ("release", "coordinator-kill", "target-occlude")
+DEFAULT_DURATION = {"coordinator-kill": 3.0, "link-cut": 4.0, "target-occlude": 5.0}
 MOTOR_FAILED = {"0.5": 0x40, "0.6": 0x40}  # odrive_protocol.AXIS_ERRORS: MOTOR_FAILED / MISSING_INPUT bit
 GARBAGE_PERIOD = 0.005  # s between two bursts of garbage bytes
 GARBAGE_BYTES = 64  # per burst: about the LD06's own byte rate (47-byte packets at 375 Hz)
@@ -166,6 +169,8 @@ class FaultClock:
             inj.cleared = time.monotonic()
         elif f.kind == "link-cut":
             sil.proxies[f.robot].cut()
+        elif f.kind == "target-occlude":
+            sil.runner.hide_target(True)
         self.applied.append(inj)
         return inj
 
@@ -180,6 +185,8 @@ class FaultClock:
             sil.start_coordinator()
         elif f.kind == "link-cut":
             sil.proxies[f.robot].heal()
+        elif f.kind == "target-occlude":
+            sil.runner.hide_target(False)
         inj.cleared = time.monotonic()  # stall, garbage and CAN silence end by themselves at this time
         log.warning("sil event=fault_end fault=%s", f)
 
@@ -190,7 +197,7 @@ class FaultClock:
             time.sleep(GARBAGE_PERIOD)
 
 
-_CLEARED = (*LIDAR, "can-heartbeat", "can-busoff", "coordinator-kill", "link-cut")
+_CLEARED = (*LIDAR, "can-heartbeat", "can-busoff", "coordinator-kill", "link-cut", "target-occlude")
 
 
 def _rounded(x: float | None) -> float | None:
@@ -220,6 +227,8 @@ def fault_figures(sil: SilRun, applied: list[Injected]) -> list[dict[str, Any]]:
             row["robots_in_plan"] = None if joined is None else list(joined[1].robot_ids)
         elif f.kind == "release":
             row["result"] = inj.note
+        elif f.kind == "target-occlude":
+            row.update(_occlusion_figures(sil, inj))
         out.append(row)
     return out
 
@@ -269,3 +278,48 @@ def _coordinator_figures(sil: SilRun, inj: Injected) -> dict[str, Any]:
             back = sil.tap.first_mode(rid, inj.cleared, RobotMode.FOLLOW_PLAN)
             replan[rid] = _rounded(None if back is None else back[0] - inj.cleared)
     return {"fallback_after_stale_s": fallback, "replan_after_restart_s": replan}
+
+
+def _occlusion_figures(sil: SilRun, inj: Injected) -> dict[str, Any]:
+    """While the target is hidden: the plans' target status as it changed (s after the occlusion began), the
+    longest stretch without a plan, each robot's modes and its stops on stale data (a stale target among
+    them). After it: how long until the first plan, and each robot's first report, whose target is TRACKING
+    again, and how far the last plan's target lies from the true target at the end of the run."""
+    from msgs.messages import TargetStatus
+
+    end = inj.cleared if inj.cleared is not None else time.monotonic()
+    during = [(a, p) for a, p in sil.tap.plans_since(inj.t) if a < end]
+    changes: list[list] = []
+    for a, p in during:
+        if not changes or changes[-1][0] != p.target.status.name:
+            changes.append([p.target.status.name, _rounded(a - inj.t)])
+    arrivals = [inj.t] + [a for a, _ in during] + [end]
+    back = None if inj.cleared is None else sil.tap.first_plan(
+        inj.cleared, lambda p: p.target.status is TargetStatus.TRACKING
+    )
+    robots = sil.alive_ids(inj.t)
+    stale = sil.tap.stale_stops_between(inj.t, end)
+    latest = sil.tap.latest_plan()
+    truth = sil.world.target_pose[:2]
+    return {
+        "plans_during": len(during),
+        "max_plan_gap_s": _rounded(float(np.diff(arrivals).max())),
+        "plan_status_changes": changes,
+        "robot_modes_during": {
+            rid: sorted({m.name for m in sil.tap.modes_between(rid, inj.t, end)}) for rid in robots
+        },
+        "stale_stops_during": {rid: sorted({r for _, i, r in stale if i == rid}) for rid in robots},
+        "reacquire_plan_s": _rounded(None if back is None else back[0] - inj.cleared),
+        "reacquire_report_s": {rid: _reacquired(sil, rid, inj.cleared) for rid in robots},
+        "end_target_error_m": None if latest is None else round(
+            float(np.hypot(latest.target.x - truth[0], latest.target.y - truth[1])), 3
+        ),
+    }
+
+
+def _reacquired(sil: SilRun, robot_id: str, t: float | None) -> float | None:
+    """Seconds from t to the robot's first report whose target turned TRACKING (None: never, or no t)."""
+    from msgs.messages import TargetStatus
+
+    a = None if t is None else sil.tap.first_target_status(robot_id, t, TargetStatus.TRACKING)
+    return _rounded(None if a is None else a - t)

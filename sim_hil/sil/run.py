@@ -31,7 +31,7 @@ import numpy as np
 
 from msgs import keys
 from msgs.errors import ConfigError
-from msgs.messages import FormationPlan, RobotMode, RobotReport
+from msgs.messages import FormationPlan, RobotMode, RobotReport, TargetStatus
 from msgs.zenoh_session import QueryError, TypedSubscriber, ZenohSettings, open_session, query_json
 from onboard.core import OnboardConfig
 from sim_hil.metrics import episode_metrics
@@ -110,9 +110,14 @@ class ReportChange:
     faults: tuple[str, ...]
 
 
+def _target_status(report: RobotReport) -> TargetStatus:
+    return TargetStatus.NONE if report.target is None else report.target.status
+
+
 class Wiretap:
     """The harness's own view of the fleet over zenoh: the latest report of each robot, every change of a
-    robot's mode or faults, and every plan, with arrival times."""
+    robot's mode or faults, every change of the target status in its reports, every stop on stale data, and
+    every plan, with arrival times."""
 
     def __init__(self, session) -> None:
         self._lock = threading.Lock()
@@ -120,6 +125,8 @@ class Wiretap:
         self.changes: list[ReportChange] = []
         self.plans: list[tuple[float, FormationPlan]] = []  # (monotonic arrival, plan)
         self.path_m: dict[str, float] = {}  # per robot: length of the path its reported poses trace
+        self.target_changes: list[tuple[float, str, TargetStatus]] = []  # (arrival, robot id, new status)
+        self.stale_stops: list[tuple[float, str, str]] = []  # (arrival, robot id, reason "stale:...")
         self._subs = [
             TypedSubscriber(session, keys.all_reports(FLEET), RobotReport, self._on_report),
             TypedSubscriber(session, keys.plan(FLEET), FormationPlan, self._on_plan),
@@ -136,6 +143,11 @@ class Wiretap:
                 self.changes.append(
                     ReportChange(now, report.stamp, report.robot_id, report.mode, tuple(report.faults))
                 )
+            status = _target_status(report)
+            if last is None or _target_status(last) is not status:
+                self.target_changes.append((now, report.robot_id, status))
+            if report.safety_reason.startswith("stale:"):
+                self.stale_stops.append((now, report.robot_id, report.safety_reason))
             self.reports[report.robot_id] = report
 
     def _on_plan(self, _key: str, plan: FormationPlan) -> None:
@@ -170,6 +182,25 @@ class Wiretap:
                 ),
                 None,
             )
+
+    def first_target_status(self, robot_id: str, t: float, status: TargetStatus) -> float | None:
+        """Arrival of the robot's first report at or after monotonic t whose target status changed to
+        `status`."""
+        with self._lock:
+            return next(
+                (a for a, rid, s in self.target_changes if rid == robot_id and a >= t and s is status), None
+            )
+
+    def stale_stops_between(self, t0: float, t1: float) -> list[tuple[float, str, str]]:
+        with self._lock:
+            return [x for x in self.stale_stops if t0 <= x[0] < t1]
+
+    def modes_between(self, robot_id: str, t0: float, t1: float) -> list[RobotMode]:
+        """The robot's modes from monotonic t0 to t1: the one it was in at t0, then each change."""
+        with self._lock:
+            mine = [c for c in self.changes if c.robot_id == robot_id and c.arrival < t1]
+        before = [c.mode for c in mine if c.arrival < t0][-1:]
+        return before + [c.mode for c in mine if c.arrival >= t0]
 
     def faults_seen(self, robot_id: str, t0: float, t1: float) -> list[str]:
         """Every fault name the robot reported between monotonic t0 and t1."""

@@ -3,6 +3,11 @@ command from its emulated motor controllers and handing back its encoder reading
 
 If a step is late (a loaded machine), the next one is not hurried: the world keeps its own time and the
 runner counts the overruns, so a slow host shows as `late_steps`, never as a faster world.
+
+`hide_target(True)` renders every lidar as if a wall stood between it and the target (the `target-occlude`
+fault): the target stays in the world, walking and colliding as before, but no beam returns from it; a beam
+that would hit it returns from whatever lies behind, with the same noise drawn for it, until
+`hide_target(False)`.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import numpy as np
 
 from sim_hil.sil.rig import RobotRig
 from sim_hil.world import World
+from sim_hil.world.raycast import scan_batch
 from sim_hil.world.recording import Recorder
 
 log = logging.getLogger(__name__)
@@ -50,9 +56,11 @@ class WorldRunner:
         self.steps = 0
         self.contact_steps = 0  # recorded steps in which some robot touched something
         self.contacts: list[Contact] = []  # recorded contact onsets
-        # (monotonic time, world time, seen): each change of "some robot has a clear line to the target"
+        # (monotonic time, world time, seen): each change of "some robot has a clear line to the target" (none
+        # while it is hidden)
         self.target_sight: list[tuple[float, float, bool]] = []
         self._touching: set[tuple[int, str]] = set()
+        self.target_hidden = False  # set by hide_target; read by the world thread under the lock
         self._stop = threading.Event()
         self._recording = threading.Event()
         self._thread = threading.Thread(target=self._run, name="world", daemon=True)
@@ -70,9 +78,14 @@ class WorldRunner:
         if self._thread.is_alive():
             self._thread.join(timeout=5.0)
 
+    def hide_target(self, hidden: bool) -> None:
+        """From the next step on, the lidars see the target (False) or not (True)."""
+        with self.lock:
+            self.target_hidden = hidden
+
     def _publish_sensors(self) -> None:
         w = self.world
-        ranges = w.scan_ranges()
+        ranges = without_target(w) if self.target_hidden else w.scan_ranges()
         for i, rig in enumerate(self.rigs):
             rig.scans.update(ranges[i])
             ws = w.wheel_state(i)
@@ -118,7 +131,7 @@ class WorldRunner:
     def _log_sight(self) -> None:
         w = self.world
         target = w.target_pose[:2]
-        seen = any(w.line_of_sight(p[:2], target) for p in w.robot_poses)
+        seen = not self.target_hidden and any(w.line_of_sight(p[:2], target) for p in w.robot_poses)
         if not self.target_sight or self.target_sight[-1][2] != seen:
             self.target_sight.append((time.monotonic(), w.time, seen))
 
@@ -147,3 +160,23 @@ class WorldRunner:
                 next_t = time.monotonic()  # do not hurry to catch up: the world keeps its own pace
             else:
                 self._stop.wait(-lag)
+
+
+def without_target(world: World) -> np.ndarray:
+    """(R, beams) the world's lidar ranges with no return from the target: a beam whose first return was the
+    target's body returns from what lies behind it (plus the noise the world drew for the beam; a dropout
+    stays a dropout)."""
+    b = world.batch
+    lidar = world.robot_spec.lidar
+    circles, n_circles, owner = b.body_circles()
+    hidden = circles.copy()
+    hidden[:, b.pillars.shape[1], 2] = 0.0  # the target: the first agent after the pillars (r <= 0: absent)
+    geometry = (b.sensor_poses(), b.segments, b.n_segments)
+    beams = (lidar.angle_min, lidar.angle_increment, lidar.beams, lidar.range_max)
+    seen = scan_batch(*geometry, circles, n_circles, owner, *beams)[0]
+    behind = scan_batch(*geometry, hidden, n_circles, owner, *beams)[0]
+    ranges = world.scan_ranges().copy()
+    target = behind > seen
+    ranges[target] += behind[target] - seen[target]
+    ranges[ranges > lidar.range_max] = np.inf
+    return ranges

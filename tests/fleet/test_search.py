@@ -93,3 +93,17 @@ def test_a_tracked_or_briefly_occluded_target_is_planned_for_exactly_as_without_
         assert np.array_equal(a.target.covariance, b.target.covariance)
         assert (a.target.x, a.target.y, a.target.vx, a.target.vy) == (b.target.x, b.target.y, b.target.vx,
                                                                       b.target.vy)
+
+
+def test_a_lost_track_is_not_restarted_on_a_robot_that_another_robot_took_for_the_target(scene):
+    core = FleetCore(FleetConfig(search_timeout=8.0))
+    walls = scene.corridor(3.0)
+    run(core, scene, walls, 0.0, 2.0, seen=True)
+    run(core, scene, walls, 2.0, 5.0, seen=False)
+    t = 5.0
+    reports = unseen(scene.reports(t, ROBOTS, walls, walked(t)))
+    on_r0 = scene.estimate(t, ROBOTS[0][0] + 0.15, ROBOTS[0][1], 0.0, 0.0)  # r1's lock on r0's body
+    reports[1] = dataclasses.replace(reports[1], target=on_r0)
+    plan = core.step(reports, t)
+    assert plan.target.status is TargetStatus.LOST and core.searching
+    assert np.hypot(plan.target.x - SPEED * t, plan.target.y) <= 0.1

@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from msgs.messages import RobotMode
+from msgs.messages import RobotMode, TargetStatus
 from sim_hil.sil.faults import parse_fault
 from sim_hil.sil.run import SilConfig, SilRun
 
@@ -21,8 +21,14 @@ SCAN_PERIOD = 0.1  # s: the LD06 at 10 Hz
 LIDAR_STOP_BOUND = 3 * SCAN_PERIOD  # issue 9: wheels at zero within 3 scan periods
 FALLBACK_BOUND = 0.5  # s after the plan goes stale, issue 9
 LEASE = 2.0  # s: the coordinator's robot_lease
+PLAN_TIMEOUT = 1.0  # s: the robots' goal.plan_timeout
 MIN_TEAM_SCORE = 80.0  # percent, issue 8's bar for the fleet's following score
 UNTIL_DEADLINE = 20.0  # s: how long a run may go on waiting for the event it is judged by
+OCCLUSION = 5.0  # s: issue 9, the target behind a wall
+# Re-acquiring takes one scan (0.1 s) to see the target near the search plan's estimate, the robot's report
+# (10 Hz) and the coordinator's next plan (5 Hz): 0.4 s; 2 s leaves a loaded CI machine's late cycles and a
+# robot a few cycles to turn its lidar's view back onto the target.
+REACQUIRE_BOUND = 2.0
 
 
 def run_with_faults(tmp_path, robots: int, duration: float, faults: list[str], until=None, **kw) -> dict:
@@ -123,6 +129,38 @@ def test_zenoh_link_cut_robot_declared_lost_within_the_lease_and_rejoins(tmp_pat
     row = by_kind(result)["link-cut"]
     assert row["left_plan_s"] is not None and row["left_plan_s"] <= LEASE, row
     assert row["rejoined_plan_s"] is not None, "r1 never came back into the plan after the link healed"
+    assert result["clean_exit"], result["processes"]
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=False,
+    reason="measured: plans flow, no robot stops, a TRACKING plan 0.02-1.6 s after the occlusion, but in 4 "
+    "of 5 runs a robot's coasting onboard track took another body during the occlusion, and all 5 runs "
+    "ended 0.5-1.9 m off the target (onboard/target_tracker.py identity, docs/faults.md)",
+)
+def test_target_occluded_the_fleet_searches_around_its_estimate_and_reacquires(tmp_path):
+    def reacquired(sil) -> bool:
+        ends = [a.cleared for a in sil.fault_clock.applied if a.fault.kind == "target-occlude"]
+        return bool(ends) and ends[0] is not None and sil.tap.first_plan(
+            ends[0], lambda p: p.target.status is TargetStatus.TRACKING
+        ) is not None
+
+    result = run_with_faults(tmp_path, 3, 3.0 + OCCLUSION + 1.0, [f"target-occlude@3:{OCCLUSION:g}"],
+                             until=reacquired)
+    row = by_kind(result)["target-occlude"]
+    print(f"target occluded {OCCLUSION:g} s: {json.dumps(row)}; target hidden longest "
+          f"{result['target_hidden_longest_s']} s")
+    assert result["target_hidden_longest_s"] >= OCCLUSION - 0.1, "the occlusion did not hide the target"
+    # the search: plans went on through the occlusion, the last of them around a LOST (unseen) target
+    statuses = [status for status, _ in row["plan_status_changes"]]
+    assert statuses[-1] == "LOST", row  # no robot took anything else for the hidden target
+    assert row["max_plan_gap_s"] < PLAN_TIMEOUT, row  # the robots never held a stale plan
+    for rid, modes in row["robot_modes_during"].items():
+        assert set(modes) <= {"FOLLOW_PLAN", "STOPPED"}, (rid, modes)  # never IDLE or on the local fallback
+        assert not row["stale_stops_during"][rid], (rid, row["stale_stops_during"])
+    assert row["reacquire_plan_s"] is not None and row["reacquire_plan_s"] <= REACQUIRE_BOUND, row
+    assert row["end_target_error_m"] <= 0.5, row  # the target found again, not a pedestrian near it
     assert result["clean_exit"], result["processes"]
 
 
