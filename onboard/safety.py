@@ -7,9 +7,10 @@ reports which rule acted (`SafetyAction`). Rules, in order:
  2. STOP      a non-finite command or input, or any required input older than its timeout: zero, immediately;
  3. LIMIT     velocity limits, then acceleration limits against the last output;
  4. SLOWDOWN  an obstacle on the path within the slow-down distance scales v down; and anything in the front
-              half-plane caps v at the speed that can still stop short of it, d(v) <= gap - near_margin
-              (a person stepping in beside the path is not on the arc yet, but is where the arc goes next:
-              people close in sideways faster than a robot at full speed can brake);
+              half-plane caps v at the speed that still stops short of it while it closes in at its
+              measured speed u (`onboard.scan_motion`): d(v) + u (T + v/a) <= gap - near_margin (a person
+              stepping in beside the path is not on the arc yet, but is where the arc goes next, and closes
+              in faster than a robot at full speed can brake);
  5. STOP      an obstacle on the path within the stopping distance d(v) = v*T + v^2 / (2 a) + margin, or
               anything ahead too close to stop short of at any speed, zeroes v
               (w stays: the round robot can turn in place away from it).
@@ -69,8 +70,8 @@ class SafetyConfig:
     )
     slowdown_ratio: float = param(0.5, "v is scaled by this inside the slow-down zone", lo=0.0, hi=1.0)
     closing_speed: float = param(
-        0.5, "speed at which anything ahead is assumed to come towards the robot (people walk into its way)",
-        "m/s", lo=0.0, hi=3.0,
+        0.5, "speed at which anything ahead is taken to come towards the robot when the scan's motion is "
+        "unknown (the first scan)", "m/s", lo=0.0, hi=3.0,
     )
     near_margin: float = param(
         0.05, "v is capped so that d(v) stays this much short of anything in the front half-plane", "m",
@@ -93,23 +94,29 @@ def stopping_distance(v, reaction_time: float, decel: float):
     return v * reaction_time + v * v / (2.0 * decel)
 
 
-def stoppable_speed(distance: float, reaction_time: float, decel: float, closing: float = 0.0) -> float:
+def stoppable_speed(distance, reaction_time: float, decel: float, closing=0.0):
     """The largest v with d(v) + u * (T + v / a) <= distance: the robot stops (`stopping_distance`) before
-    something coming towards it at `closing` speed u closes the rest of the gap."""
-    b = reaction_time + closing / decel
-    c = closing * reaction_time - distance
-    if c >= 0.0:
-        return 0.0
-    return decel * (math.sqrt(b * b - 2.0 * c / decel) - b)
+    something coming towards it at `closing` speed u closes the rest of the gap; 0 where no speed does.
+    Works on floats and arrays."""
+    u = np.asarray(closing, dtype=np.float64)
+    b = reaction_time + u / decel
+    c = u * reaction_time - np.asarray(distance, dtype=np.float64)
+    v = np.where(c < 0.0, decel * (np.sqrt(b * b - 2.0 * np.minimum(c, 0.0) / decel) - b), 0.0)
+    return float(v) if v.ndim == 0 else v
 
 
-def front_gap(points: np.ndarray, robot_radius: float) -> float:
-    """Distance from the robot's body to the closest of `points` (N, 2, base_link) ahead of its centre
-    (x > 0); inf where none is."""
-    ahead = points[points[:, 0] > 0.0]
-    if not len(ahead):
-        return math.inf
-    return float(np.sqrt((ahead * ahead).sum(axis=1)).min()) - robot_radius
+def near_speed_cap(points: np.ndarray, speeds: np.ndarray | None, cfg: SafetyConfig) -> tuple[float, float]:
+    """(cap, gap): the highest v that stops short of every return ahead of the robot's centre (x > 0), each
+    closing in at its measured speed (`onboard.scan_motion`), or at `cfg.closing_speed` where `speeds` is
+    None; and the body-to-return gap of the return that sets it. (inf, inf) when nothing is ahead."""
+    ahead = points[:, 0] > 0.0
+    if not ahead.any():
+        return math.inf, math.inf
+    gaps = np.sqrt(np.einsum("ij,ij->i", points[ahead], points[ahead])) - cfg.robot_radius
+    closing = cfg.closing_speed if speeds is None else speeds[ahead]
+    caps = stoppable_speed(gaps - cfg.near_margin, cfg.reaction_time, cfg.a_max, closing)
+    k = int(np.argmin(caps))
+    return float(caps[k]), float(gaps[k])
 
 
 def path_distances(points: np.ndarray, v: np.ndarray, w: np.ndarray, half_width: float) -> np.ndarray:
@@ -178,11 +185,18 @@ class SafetyGovernor:
         return SafetyResult(v, w, action, reason)
 
     def step(
-        self, v: float, w: float, now: float, scan_points: np.ndarray | None, stamps: dict[str, float | None]
+        self,
+        v: float,
+        w: float,
+        now: float,
+        scan_points: np.ndarray | None,
+        stamps: dict[str, float | None],
+        point_speeds: np.ndarray | None = None,
     ) -> SafetyResult:
         """v, w: the planner's command; scan_points: the latest raw scan in base_link (N, 2);
         stamps: the stamp of every input this command depends on, by name ("scan", "odom", "target",
-        "plan"); None = never seen."""
+        "plan"); None = never seen. point_speeds: (N,) how fast each return moves (`onboard.scan_motion`),
+        None = unknown (every return ahead is taken to close in at `closing_speed`)."""
         c = self.cfg
         if self.latched:
             return self._out(0.0, 0.0, SafetyAction.ESTOP, self.latch_reason, now)
@@ -201,6 +215,10 @@ class SafetyGovernor:
         pts = np.asarray(scan_points, dtype=np.float64)
         if not np.isfinite(pts).all():
             return self._out(0.0, 0.0, SafetyAction.STOP, "nonfinite:scan", now)
+        if point_speeds is not None:
+            point_speeds = np.asarray(point_speeds, dtype=np.float64)
+            if point_speeds.shape != pts.shape[:1] or not (point_speeds >= 0.0).all():
+                return self._out(0.0, 0.0, SafetyAction.STOP, "malformed:scan_motion", now)
         timeouts = {
             "scan": c.scan_timeout,
             "odom": c.odom_timeout,
@@ -230,8 +248,7 @@ class SafetyGovernor:
             action, reason = SafetyAction.SLOWDOWN, f"obstacle:{s_obst:.2f}m"
         near_stop = ""
         if vc > 0.0:
-            gap = front_gap(pts, c.robot_radius)
-            v_near = stoppable_speed(gap - c.near_margin, c.reaction_time, c.a_max, c.closing_speed)
+            v_near, gap = near_speed_cap(pts, point_speeds, c)
             if v_near == 0.0:
                 near_stop = f"near:{gap:.2f}m"
             elif vc > v_near:

@@ -151,6 +151,12 @@ def test_a_person_beside_the_path_ahead_caps_speed_and_one_behind_does_not():
     behind = -beside
     gov2 = SafetyGovernor(CFG)
     gov2.last_v, gov2.last_time = 0.7, 0.0
+    measured = gov2.step(0.7, 0.0, 0.1, beside, fresh(0.1), point_speeds=np.zeros(1))
+    # a wall there, measured standing still, is only braked for, not feared
+    assert math.isclose(measured.v, stoppable_speed(gap - CFG.near_margin, CFG.reaction_time, CFG.a_max))
+    assert measured.v > out.v
+    gov2 = SafetyGovernor(CFG)
+    gov2.last_v, gov2.last_time = 0.7, 0.0
     assert gov2.step(0.7, 0.0, 0.1, behind, fresh(0.1)).v == 0.7
 
 
@@ -161,3 +167,10 @@ def test_something_touching_the_front_stops_at_once_but_lets_the_robot_turn_away
     out = gov.step(0.5, 1.0, 0.1, touching, fresh(0.1))
     assert out.action is SafetyAction.STOP and out.reason.startswith("near:")
     assert out.v == 0.0 and out.w == CFG.alpha_max * 0.1
+
+
+def test_scan_motion_of_the_wrong_shape_or_negative_stops():
+    for speeds in (np.zeros(2), np.array([-1.0]), np.array([math.nan])):
+        gov = SafetyGovernor(CFG)
+        out = gov.step(0.3, 0.0, 0.0, np.array([[2.0, 0.0]]), fresh(0.0), point_speeds=speeds)
+        assert (out.v, out.w, out.reason) == (0.0, 0.0, "malformed:scan_motion")

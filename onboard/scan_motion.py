@@ -1,0 +1,51 @@
+"""How fast each nearby return of the scan is moving: the safety governor's estimate of how fast something
+ahead can close in (people walk; walls do not).
+
+Both scans are in the odom frame (ego-motion compensated by the wheel odometry), so a wall's returns land on
+the previous scan's and a person's move by their own displacement. A return's speed is its distance to the
+closest return of the previous scan, over the time between the scans: the displacement of the surface along
+its normal, which is the part of a person's motion that closes a gap (motion along a surface, like a wall
+sliding past a beam, does not show). Measurement noise and beam spacing give static surfaces a little speed;
+`noise` is subtracted for them. Only returns within `reach` of the robot are measured: the governor's cap
+binds nowhere else, and the pairwise distances stay a small matrix (brute force beats a k-d tree at this
+size).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class ScanMotion:
+    def __init__(self, reach: float = 1.5, noise: float = 0.02, max_speed: float = 3.0) -> None:
+        self.reach = reach  # m from the robot's centre
+        self.noise = noise  # m of apparent displacement of a static surface between two scans
+        self.max_speed = max_speed  # m/s: anything faster is a different object, not a moving one
+        self._prev: np.ndarray | None = None  # previous scan's returns near the robot, odom frame
+        self._prev_stamp: float | None = None
+
+    def reset(self) -> None:
+        self._prev, self._prev_stamp = None, None
+
+    def update(
+        self, base: np.ndarray, odom: np.ndarray, robot_xy: np.ndarray, stamp: float
+    ) -> np.ndarray | None:
+        """base, odom: the same valid returns (N, 2) in base_link and odom; robot_xy: the robot in odom.
+        Returns (N,) speeds in m/s (0 beyond `reach`), or None when there is no earlier scan to compare."""
+        near = np.einsum("ij,ij->i", base, base) <= self.reach * self.reach
+        prev, prev_stamp = self._prev, self._prev_stamp
+        reach_prev = self.reach + self.max_speed * 0.2
+        d = odom - robot_xy
+        self._prev = odom[np.einsum("ij,ij->i", d, d) <= reach_prev * reach_prev]
+        self._prev_stamp = stamp
+        if prev is None or not stamp > prev_stamp:
+            return None
+        dt = stamp - prev_stamp
+        speeds = np.zeros(len(base))
+        if not len(prev):
+            speeds[near] = self.max_speed
+            return speeds
+        gap = odom[near, None, :] - prev[None, :, :]
+        closest = np.sqrt(np.einsum("ijk,ijk->ij", gap, gap).min(axis=1))
+        speeds[near] = np.minimum(np.maximum(closest - self.noise, 0.0) / dt, self.max_speed)
+        return speeds
