@@ -1,16 +1,15 @@
 """The safety governor: last in the chain, independent of whatever planner produced the command.
 
 After the Nav2 collision monitor: every input has a timeout, stale or invalid data blocks motion, and each
-cycle
-reports which rule acted (`SafetyAction`). Rules, in order:
+cycle reports which rule acted (`SafetyAction`). Rules, in order:
  1. ESTOP     a latched e-stop holds zero until `release()`;
  2. STOP      a non-finite command or input, or any required input older than its timeout: zero, immediately;
  3. LIMIT     velocity limits, then acceleration limits against the last output;
- 4. SLOWDOWN  an obstacle on the path within the slow-down distance scales v down; and anything in the front
-              half-plane caps v at the speed that still stops short of it while it closes in at its
-              measured speed u (`onboard.scan_motion`): d(v) + u (T + v/a) <= gap - near_margin (a person
-              stepping in beside the path is not on the arc yet, but is where the arc goes next, and closes
-              in faster than a robot at full speed can brake);
+ 4. SLOWDOWN  an obstacle on the path within the slow-down distance scales v down; and anything beside or
+              ahead of the robot that closes in caps v at the speed that still stops short of it while it
+              closes in at its measured speed u (`onboard.scan_motion`): d(v) + u (T + v/a) <= gap -
+              near_margin (a person stepping in beside the path is not on the arc yet, but is where the arc
+              goes next, and closes in faster than a robot at full speed can brake);
  5. STOP      an obstacle on the path within the stopping distance d(v) = v*T + v^2 / (2 a) + margin, or
               anything ahead too close to stop short of at any speed, zeroes v
               (w stays: the round robot can turn in place away from it).
@@ -106,15 +105,18 @@ def stoppable_speed(distance, reaction_time: float, decel: float, closing=0.0):
 
 
 def near_speed_cap(points: np.ndarray, speeds: np.ndarray | None, cfg: SafetyConfig) -> tuple[float, float]:
-    """(cap, gap): the highest v that stops short of every return ahead of the robot's centre (x > 0), each
-    closing in at its measured speed (`onboard.scan_motion`), or at `cfg.closing_speed` where `speeds` is
-    None; and the body-to-return gap of the return that sets it. (inf, inf) when nothing is ahead."""
-    ahead = points[:, 0] > 0.0
+    """(cap, gap): the highest v that stops short of every return beside or ahead of the robot
+    (x > -robot_radius) that closes in on it, each at its measured speed (`onboard.scan_motion`), or at
+    `cfg.closing_speed` where `speeds` is None; and the body-to-return gap of the return that sets it.
+    (inf, inf) when nothing there closes in.
+    A return measured standing still cannot step into the path: the path rules alone judge it (a wall beside
+    a robot in a corridor must not hold it to a crawl)."""
+    closing = np.full(len(points), cfg.closing_speed) if speeds is None else speeds
+    ahead = (points[:, 0] > -cfg.robot_radius) & (closing > 0.0)
     if not ahead.any():
         return math.inf, math.inf
     gaps = np.sqrt(np.einsum("ij,ij->i", points[ahead], points[ahead])) - cfg.robot_radius
-    closing = cfg.closing_speed if speeds is None else speeds[ahead]
-    caps = stoppable_speed(gaps - cfg.near_margin, cfg.reaction_time, cfg.a_max, closing)
+    caps = stoppable_speed(gaps - cfg.near_margin, cfg.reaction_time, cfg.a_max, closing[ahead])
     k = int(np.argmin(caps))
     return float(caps[k]), float(gaps[k])
 

@@ -1,14 +1,14 @@
-"""How fast each nearby return of the scan is moving: the safety governor's estimate of how fast something
-ahead can close in (people walk; walls do not).
+"""How fast each nearby return of the scan closes in on the robot: the safety governor's estimate of how fast
+something ahead can close a gap (people walk; walls, and robots driving away, do not close in).
 
 Both scans are in the odom frame (ego-motion compensated by the wheel odometry), so a wall's returns land on
-the previous scan's and a person's move by their own displacement. A return's speed is its distance to the
-closest return of the previous scan, over the time between the scans: the displacement of the surface along
-its normal, which is the part of a person's motion that closes a gap (motion along a surface, like a wall
-sliding past a beam, does not show). Measurement noise and beam spacing give static surfaces a little speed;
-`noise` is subtracted for them. Only returns within `reach` of the robot are measured: the governor's cap
-binds nowhere else, and the pairwise distances stay a small matrix (brute force beats a k-d tree at this
-size).
+the previous scan's and a person's move by their own displacement. A return is matched to the closest return
+of the previous scan; its closing speed is how much nearer to the robot's current position it is than its
+match, over the time between the scans: the radial part of its motion, which is what shrinks the gap to a
+round body (motion along a surface, like a wall sliding past a beam, does not show). Measurement noise and
+beam spacing move static returns a little; `noise` is subtracted. Only returns within `reach` of the robot are
+measured: the governor's cap binds nowhere else, and the pairwise distances stay a small matrix (brute force
+beats a k-d tree at this size).
 """
 
 from __future__ import annotations
@@ -31,7 +31,8 @@ class ScanMotion:
         self, base: np.ndarray, odom: np.ndarray, robot_xy: np.ndarray, stamp: float
     ) -> np.ndarray | None:
         """base, odom: the same valid returns (N, 2) in base_link and odom; robot_xy: the robot in odom.
-        Returns (N,) speeds in m/s (0 beyond `reach`), or None when there is no earlier scan to compare."""
+        Returns (N,) closing speeds in m/s (0 beyond `reach`), or None when there is no earlier scan to
+        compare."""
         near = np.einsum("ij,ij->i", base, base) <= self.reach * self.reach
         prev, prev_stamp = self._prev, self._prev_stamp
         reach_prev = self.reach + self.max_speed * 0.2
@@ -46,6 +47,8 @@ class ScanMotion:
             speeds[near] = self.max_speed
             return speeds
         gap = odom[near, None, :] - prev[None, :, :]
-        closest = np.sqrt(np.einsum("ijk,ijk->ij", gap, gap).min(axis=1))
-        speeds[near] = np.minimum(np.maximum(closest - self.noise, 0.0) / dt, self.max_speed)
+        match = np.einsum("ijk,ijk->ij", gap, gap).argmin(axis=1)
+        now_r = np.hypot(*(odom[near] - robot_xy).T)
+        then_r = np.hypot(*(prev[match] - robot_xy).T)
+        speeds[near] = np.minimum(np.maximum(then_r - now_r - self.noise, 0.0) / dt, self.max_speed)
         return speeds

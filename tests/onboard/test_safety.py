@@ -152,9 +152,7 @@ def test_a_person_beside_the_path_ahead_caps_speed_and_one_behind_does_not():
     gov2 = SafetyGovernor(CFG)
     gov2.last_v, gov2.last_time = 0.7, 0.0
     measured = gov2.step(0.7, 0.0, 0.1, beside, fresh(0.1), point_speeds=np.zeros(1))
-    # a wall there, measured standing still, is only braked for, not feared
-    assert math.isclose(measured.v, stoppable_speed(gap - CFG.near_margin, CFG.reaction_time, CFG.a_max))
-    assert measured.v > out.v
+    assert measured.v == 0.7  # a wall there, measured standing still, is left to the path rules
     gov2 = SafetyGovernor(CFG)
     gov2.last_v, gov2.last_time = 0.7, 0.0
     assert gov2.step(0.7, 0.0, 0.1, behind, fresh(0.1)).v == 0.7

@@ -17,15 +17,18 @@ def test_first_scan_has_no_motion_then_a_static_wall_stands_still_while_the_robo
     assert speeds.shape == (60,) and np.all(speeds == 0.0)
 
 
-def test_a_person_stepping_towards_the_robot_moves_at_its_speed_and_far_returns_are_not_measured():
+def test_a_person_stepping_towards_the_robot_closes_at_its_speed_one_walking_away_does_not():
     sm = ScanMotion(reach=1.5)
     person = np.array([[0.8, 0.3]])
     far = np.array([[3.0, 0.0]])
     sm.update(np.vstack([person, far]), np.vstack([person, far]), np.zeros(2), 0.0)
     moved = person - [0.1, 0.0]  # 0.1 m in 0.1 s: 1 m/s towards the robot
     speeds = sm.update(np.vstack([moved, far]), np.vstack([moved, far]), np.zeros(2), 0.1)
-    assert np.isclose(speeds[0], (0.1 - sm.noise) / 0.1)
+    closing = np.hypot(*person[0]) - np.hypot(*moved[0])  # the radial part of the step
+    assert np.isclose(speeds[0], (closing - sm.noise) / 0.1)
     assert speeds[1] == 0.0
+    away = moved + [0.3, 0.0]  # now walking away: it no longer closes in
+    assert sm.update(away, away, np.zeros(2), 0.2)[0] == 0.0
 
 
 def test_a_return_with_nothing_near_it_in_the_last_scan_counts_as_fast():
