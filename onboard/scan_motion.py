@@ -33,11 +33,13 @@ class ScanMotion:
         """base, odom: the same valid returns (N, 2) in base_link and odom; robot_xy: the robot in odom.
         Returns (N,) closing speeds in m/s (0 beyond `reach`), or None when there is no earlier scan to
         compare."""
-        near = np.einsum("ij,ij->i", base, base) <= self.reach * self.reach
+        bx, by = base[:, 0], base[:, 1]  # plain products: einsum's set-up costs more than these few points
+        near = bx * bx + by * by <= self.reach * self.reach
         prev, prev_stamp = self._prev, self._prev_stamp
         reach_prev = self.reach + self.max_speed * 0.2
-        d = odom - robot_xy
-        self._prev = odom[np.einsum("ij,ij->i", d, d) <= reach_prev * reach_prev]
+        rx, ry = robot_xy[0], robot_xy[1]
+        dx, dy = odom[:, 0] - rx, odom[:, 1] - ry
+        self._prev = odom[dx * dx + dy * dy <= reach_prev * reach_prev]
         self._prev_stamp = stamp
         if prev is None or not stamp > prev_stamp:
             return None
@@ -46,9 +48,12 @@ class ScanMotion:
         if not len(prev):
             speeds[near] = self.max_speed
             return speeds
-        gap = odom[near, None, :] - prev[None, :, :]
-        match = np.einsum("ijk,ijk->ij", gap, gap).argmin(axis=1)
-        now_r = np.hypot(*(odom[near] - robot_xy).T)
-        then_r = np.hypot(*(prev[match] - robot_xy).T)
+        on = odom[near]
+        gx = on[:, 0, None] - prev[:, 0]
+        gy = on[:, 1, None] - prev[:, 1]
+        match = (gx * gx + gy * gy).argmin(axis=1)
+        now_r = np.hypot(dx[near], dy[near])
+        pm = prev[match]
+        then_r = np.hypot(pm[:, 0] - rx, pm[:, 1] - ry)
         speeds[near] = np.minimum(np.maximum(then_r - now_r - self.noise, 0.0) / dt, self.max_speed)
         return speeds
