@@ -9,6 +9,8 @@ base_link frame every cycle: one exact rigid transform per point, no resampling 
 
 from __future__ import annotations
 
+import functools
+import math
 from collections import deque
 
 import numpy as np
@@ -31,12 +33,27 @@ def beam_mask(scan: LaserScan) -> np.ndarray:
         return np.isfinite(r) & (r >= scan.range_min) & (r <= scan.range_max)
 
 
+@functools.lru_cache(maxsize=16)
+def beam_directions(angle_min: float, angle_increment: float, beams: int) -> tuple[np.ndarray, np.ndarray]:
+    """(cos, sin) of every beam's angle, read-only: a lidar's beam angles never change, so one robot computes
+    them once instead of every scan."""
+    a = angle_min + angle_increment * np.arange(beams)
+    cos, sin = np.cos(a), np.sin(a)
+    cos.flags.writeable = sin.flags.writeable = False
+    return cos, sin
+
+
 def beams_in_base(scan: LaserScan, mount: Pose2D) -> np.ndarray:
     """(beams, 2) every beam's return in base_link, NaN rows for invalid beams (the beam order kept)."""
     ok = beam_mask(scan)
-    a = scan.angle_min + scan.angle_increment * np.arange(ok.size)
+    cos_a, sin_a = beam_directions(float(scan.angle_min), float(scan.angle_increment), ok.size)
     r = np.where(ok, np.asarray(scan.ranges, dtype=np.float64), np.nan)
-    return mount.apply(np.stack([r * np.cos(a), r * np.sin(a)], axis=-1))
+    x, y = r * cos_a, r * sin_a
+    c, s = math.cos(mount.theta), math.sin(mount.theta)
+    out = np.empty((ok.size, 2))
+    out[:, 0] = mount.x + c * x - s * y  # mount.apply's arithmetic, without stacking and copying the input
+    out[:, 1] = mount.y + s * x + c * y
+    return out
 
 
 def scan_to_points(scan: LaserScan, mount: Pose2D) -> np.ndarray:
@@ -104,6 +121,7 @@ class MapStack:
     def __init__(self, spec: ObservationSpec) -> None:
         self.spec = spec
         self._scans: deque[np.ndarray] = deque(maxlen=spec.frames)
+        self._stacked: tuple[np.ndarray, np.ndarray] | None = None  # (points, frame row offset) until an add
 
     def __len__(self) -> int:
         return len(self._scans)
@@ -111,6 +129,7 @@ class MapStack:
     def add(self, points_odom: np.ndarray) -> None:
         pts = np.asarray(points_odom, dtype=np.float64).reshape(-1, 2)
         self._scans.append(pts[~np.isnan(pts).any(axis=1)])  # NaN rows never mark a cell
+        self._stacked = None
 
     def grids(self, pose: np.ndarray) -> np.ndarray:
         """(K, H, W) occupancy in the base_link frame of `pose` (x, y, theta in odom); zeros when empty.
@@ -120,12 +139,18 @@ class MapStack:
         spec = self.spec
         grid = np.zeros(spec.frames * spec.grid_h * spec.grid_w, dtype=np.float32)
         if self._scans:
-            frames = [self._scans[0]] * (spec.frames - len(self._scans)) + list(self._scans)
-            frame = np.repeat(np.arange(spec.frames), [len(f) for f in frames])
-            body = to_body(np.concatenate(frames), np.asarray(pose, dtype=np.float64))
-            i = np.floor((body[:, 0] - spec.x_min) / spec.resolution)
-            j = np.floor((body[:, 1] - spec.y_min) / spec.resolution)
+            if self._stacked is None:
+                frames = [self._scans[0]] * (spec.frames - len(self._scans)) + list(self._scans)
+                offset = np.repeat(np.arange(spec.frames) * spec.grid_h, [len(f) for f in frames])
+                self._stacked = np.concatenate(frames), offset
+            pts, offset = self._stacked
+            # to_body's arithmetic, per axis
+            x, y, theta = (float(v) for v in pose)
+            c, s = math.cos(theta), math.sin(theta)
+            dx, dy = pts[:, 0] - x, pts[:, 1] - y
+            i = np.floor((c * dx + s * dy - spec.x_min) / spec.resolution)
+            j = np.floor((-s * dx + c * dy - spec.y_min) / spec.resolution)
             inside = (i >= 0) & (i < spec.grid_h) & (j >= 0) & (j < spec.grid_w)
-            cell = (frame[inside] * spec.grid_h + i[inside].astype(np.int64)) * spec.grid_w
+            cell = (offset[inside] + i[inside].astype(np.int64)) * spec.grid_w
             grid[cell + j[inside].astype(np.int64)] = 1.0
         return grid.reshape(spec.frames, spec.grid_h, spec.grid_w)
