@@ -51,6 +51,9 @@ _SCAN_SCALARS = (
     "stamp", "angle_min", "angle_increment", "range_min", "range_max", "time_increment", "scan_time"
 )
 _TARGET_SCALARS = ("stamp", "x", "y", "vx", "vy")
+_TARGET_FIELDS = tuple(f"target.{f}" for f in _TARGET_SCALARS)
+_COVARIANCE_FIELDS = tuple(f"target.covariance[{i}]" for i in range(16))
+_F64S = {n: struct.Struct(f"<{n}d") for n in (3, 5, 16)}  # the f64 runs that decode reads at once
 
 
 class _Writer:
@@ -107,6 +110,18 @@ class _Reader:
             raise DecodeError(f"{self.what}: {field} is not finite ({v})")
         return v
 
+    def f64s(self, fields: tuple[str, ...]) -> tuple[float, ...]:
+        """`f64` for consecutive finite fields, in one unpack; the same errors, naming the first bad field."""
+        n = len(fields)
+        if self.pos + 8 * n > len(self.buf):
+            return tuple(self.f64(f) for f in fields)  # raises at the field that is cut off
+        values = _F64S[n].unpack_from(self.buf, self.pos)
+        if not all(map(math.isfinite, values)):
+            bad = next(i for i, v in enumerate(values) if not math.isfinite(v))
+            raise DecodeError(f"{self.what}: {fields[bad]} is not finite ({values[bad]})")
+        self.pos += 8 * n
+        return values
+
     def u8(self, field: str) -> int:
         return self._take(1, field)[0]
 
@@ -155,8 +170,8 @@ def _w_target(w: _Writer, m: TargetEstimate) -> None:
 
 
 def _r_target(r: _Reader) -> TargetEstimate:
-    stamp, x, y, vx, vy = (r.f64(f"target.{f}") for f in _TARGET_SCALARS)
-    cov = np.array([r.f64(f"target.covariance[{i}]") for i in range(16)]).reshape(4, 4)
+    stamp, x, y, vx, vy = r.f64s(_TARGET_FIELDS)
+    cov = np.array(r.f64s(_COVARIANCE_FIELDS)).reshape(4, 4)
     status = r.enum(TargetStatus, "target.status")
     return TargetEstimate(stamp, x, y, vx, vy, cov, status, r.string("target.frame_id"))
 
@@ -166,7 +181,7 @@ def _w_pose(w: _Writer, p: Pose2D) -> None:
 
 
 def _r_pose(r: _Reader, name: str) -> Pose2D:
-    return Pose2D(r.f64(f"{name}.x"), r.f64(f"{name}.y"), r.f64(f"{name}.theta"))
+    return Pose2D(*r.f64s((f"{name}.x", f"{name}.y", f"{name}.theta")))
 
 
 def _write_body(w: _Writer, m) -> None:
