@@ -2,7 +2,8 @@
 
 Pure: no IO, no clock. The process (`onboard.cli run`), the SIL and the fast simulator all call
 `OnboardCore.step(scan, wheel_state, plan, fleet_target, now)` once per scan and `handle_command` for fleet
-commands; an optional `clock` argument only measures the stages (the benchmark).
+commands; an optional `clock` argument only measures the stages (the benchmark). `step` is `sense`, the
+policy, then `finish`: the fast fleet calls the two halves itself to run all robots' policies in one batch.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from msgs.messages import (
 )
 from onboard.classical_planner import DwaConfig, DynamicWindowPlanner
 from onboard.clusters import ClusterConfig, segment
-from onboard.goal_source import GoalConfig, GoalSource
+from onboard.goal_source import Goal, GoalConfig, GoalSource
 from onboard.observation import ObservationSpec, build_observation
 from onboard.odometry import DiffDriveOdometry, OdometryConfig, PoseHistory
 from onboard.perception import MapStack, base_to_odom, beams_in_base, to_body
@@ -84,6 +85,36 @@ class StepOutput:
     planner_v: float  # what the planner asked for, before the governor
     planner_w: float
     stage_s: dict[str, float] = field(default_factory=dict)  # per-stage seconds, only with a clock
+
+
+class StageClock:
+    """Seconds per stage of one cycle, when given a clock (the benchmark); does nothing without one."""
+
+    __slots__ = ("clock", "times", "_t0")
+
+    def __init__(self, clock: Callable[[], float] | None) -> None:
+        self.clock = clock
+        self.times: dict[str, float] = {}
+        self._t0 = clock() if clock else 0.0
+
+    def mark(self, stage: str) -> None:
+        if self.clock:
+            t1 = self.clock()
+            self.times[stage] = t1 - self._t0
+            self._t0 = t1
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class PendingStep:
+    """A cycle sensed up to the planner (`OnboardCore.sense`), waiting for its (v, w) (`finish`)."""
+
+    now: float
+    pose: np.ndarray  # (3,) odom-frame pose at `now`
+    goal: Goal
+    est: TargetEstimate | None  # the onboard track, odom frame
+    observation: dict[str, np.ndarray] | None  # the policy's input; None: no policy, or no goal
+    command: tuple[float, float]  # the (v, w) to use when there is no observation
+    stages: StageClock
 
 
 def target_to_fleet(est: TargetEstimate, anchor: Pose2D) -> TargetEstimate:
@@ -233,21 +264,25 @@ class OnboardCore:
         r = rot @ np.asarray(ft.covariance)[:2, :2] @ rot.T * self.cfg.fleet_target_scale
         self.tracker.update_external(z, r, t)
 
-    def _plan(self, goal_odom: np.ndarray | None, pose: np.ndarray) -> tuple[float, float]:
+    def _plan_input(
+        self, goal_odom: np.ndarray | None, pose: np.ndarray
+    ) -> tuple[dict[str, np.ndarray] | None, tuple[float, float]]:
+        """(the policy's observation, None without a policy or a goal; the command when there is no
+        observation: the dynamic-window planner's, or zero without a goal)."""
         if goal_odom is None:
             self.goal_history.clear()
-            return 0.0, 0.0
+            return None, (0.0, 0.0)
         self.goal_history.append(goal_odom)
         goals = list(self.goal_history)
         goals = [goals[0]] * (self.spec.goal_history - len(goals)) + goals
         goals_body = to_body(np.array(goals), pose)
         if self.policy is None:
             pts = self.scan_points if self.scan_points is not None else np.zeros((0, 2))
-            return self.planner.plan(pts, goals_body[-1], (self.odometry.v, self.odometry.w))
+            return None, self.planner.plan(pts, goals_body[-1], (self.odometry.v, self.odometry.w))
         obs = build_observation(
             self.spec, self.maps.grids(pose), goals_body, np.array([self.odometry.v, self.odometry.w])
         )
-        return self.policy.act(obs)
+        return obs, (0.0, 0.0)
 
     # --- the cycle ------------------------------------------------------------------------------------------
 
@@ -261,29 +296,42 @@ class OnboardCore:
         clock: Callable[[], float] | None = None,
     ) -> StepOutput:
         """One control cycle at time `now`. Any input may be None (nothing new this cycle)."""
-        times: dict[str, float] = {}
-        t0 = clock() if clock else 0.0
+        pending = self.sense(scan, wheel_state, plan, fleet_target, now, clock)
+        obs = pending.observation
+        return self.finish(pending, self.policy.act(obs) if obs is not None else pending.command)
 
-        def mark(stage: str) -> None:
-            nonlocal t0
-            if clock:
-                t1 = clock()
-                times[stage] = t1 - t0
-                t0 = t1
-
+    def sense(
+        self,
+        scan: LaserScan | None,
+        wheel_state: WheelState | None,
+        plan: FormationPlan | None,
+        fleet_target: TargetEstimate | None,
+        now: float,
+        clock: Callable[[], float] | None = None,
+    ) -> PendingStep:
+        """`step` up to the planner: odometry, perception, tracking, goal and the policy's input. The caller
+        runs the policy on `observation` (if any) and passes its (v, w), or `command`, to `finish`; the fast
+        fleet runs all its robots' observations through the shared policy in one batch."""
+        stages = StageClock(clock)
         self._odometry(wheel_state)
-        mark("odometry")
+        stages.mark("odometry")
         beams = self._perception(scan)
-        mark("perception")
+        stages.mark("perception")
         if plan is not None:
             self.goals.offer_plan(plan)
         est = self._tracking(scan, beams, fleet_target, now)
-        mark("tracking")
+        stages.mark("tracking")
         pose = self.history.at(now) if len(self.history) else np.zeros(3)
         goal = self.goals.goal(now, est, self.tracker.last_seen if self.tracker.active else None, pose[:2])
-        mark("goal")
-        pv, pw = self._plan(goal.position, pose) if len(self.history) else (0.0, 0.0)
-        mark("policy")
+        stages.mark("goal")
+        obs, command = self._plan_input(goal.position, pose) if len(self.history) else (None, (0.0, 0.0))
+        return PendingStep(now, pose, goal, est, obs, command, stages)
+
+    def finish(self, pending: PendingStep, command: tuple[float, float]) -> StepOutput:
+        """The rest of the cycle from the planner's (v, w): safety governor, wheel speeds and the report."""
+        now, pose, goal, est, stages = pending.now, pending.pose, pending.goal, pending.est, pending.stages
+        pv, pw = command
+        stages.mark("policy")
         stamps: dict[str, float | None] = {"scan": self.scan_stamp, "odom": self.odom_stamp}
         if goal.mode is RobotMode.FOLLOW_PLAN:
             stamps["plan"] = goal.source_stamp
@@ -291,7 +339,7 @@ class OnboardCore:
             stamps["target"] = goal.source_stamp
         res = self.governor.step(pv, pw, now, self.scan_points, stamps, self.scan_speeds)
         left, right = self.odometry.wheel_speeds(res.v, res.w)
-        mark("safety")
+        stages.mark("safety")
         if res.action is SafetyAction.ESTOP:
             mode = RobotMode.ESTOP
         elif res.action is SafetyAction.STOP:
@@ -312,5 +360,5 @@ class OnboardCore:
             self.scan_fleet,
             reason,
         )
-        mark("report")
-        return StepOutput(left, right, res.v, res.w, report, res, pv, pw, times)
+        stages.mark("report")
+        return StepOutput(left, right, res.v, res.w, report, res, pv, pw, stages.times)

@@ -79,3 +79,11 @@ class OnnxPolicy:
         batched = {k: v[None] for k, v in obs.items()}
         v, w = action_to_command(self.raw(batched)[0], self.spec)
         return float(v), float(w)
+
+    def act_many(self, observations: list[dict[str, np.ndarray]]) -> list[tuple[float, float]]:
+        """`act` for several robots' observations in one run of the network (a batch of B costs far less
+        than B runs)."""
+        if not observations:
+            return []
+        batched = {k: np.stack([obs[k] for obs in observations]) for k in INPUT_NAMES}
+        return [(float(v), float(w)) for v, w in action_to_command(self.raw(batched), self.spec)]

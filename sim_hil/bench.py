@@ -7,7 +7,8 @@ The headline, `world_robot_steps_per_s`, is B x R robot-steps per wall-clock sec
 (`sim_hil.fast_fleet`): the `crowd` scene with `robots` robots and `pedestrians` pedestrians, every robot's
 OnboardCore with the ONNX policy (the shipped one, else a random actor of the reference shape), the
 coordinator at `plan_rate_hz`. Beside it, where the wall time went: onboard cores, coordinator, and the rest
-(world, sensors, wire codec).
+(world, sensors, wire codec). The onboard share is every robot's `OnboardCore.sense` and `finish` plus the
+one batched policy run per step that the fast fleet makes for all robots (`OnboardCore.step` is those three).
 """
 
 from __future__ import annotations
@@ -62,7 +63,9 @@ def fleet_bench(cfg: BenchConfig) -> dict:
     ff.run(1.0)  # first plans, numba kernels, onnxruntime warm-up
     onboard, fleet = [0.0], [0.0]
     for core in ff.robots:
-        core.step = _timed(core.step, onboard)
+        core.sense = _timed(core.sense, onboard)
+        core.finish = _timed(core.finish, onboard)
+    ff.policy.act_many = _timed(ff.policy.act_many, onboard)
     ff.fleet.step = _timed(ff.fleet.step, fleet)
     plans0 = ff.stats.plans
     start = time.perf_counter()

@@ -1,9 +1,11 @@
 """The fast in-process fleet: the robots' and the coordinator's own cores against one simulated world, in
 simulated time, with no devices, processes or threads.
 
-Each world step (one lidar revolution, `world.dt`): every robot's `OnboardCore.step` gets its lidar scan and
+Each world step (one lidar revolution, `world.dt`): every robot's `OnboardCore` cycle gets its lidar scan and
 wheel state from the world, and the newest plan and fused target it has received; its wheel commands are taken
-back to body (v, w) for `World.step`, exactly as the motor controller would drive them. Every message between
+back to body (v, w) for `World.step`, exactly as the motor controller would drive them. The cycle is
+`OnboardCore.step` in two halves (`sense`, `finish`) so that the robots' shared ONNX policy runs once per step
+for all of them, as a batch. Every message between
 robot and coordinator goes through `msgs.wire.encode`/`decode`, as over zenoh, so this loop keeps to the wire
 contract. The coordinator (`FleetCore.step`) plans at `plan_rate_hz` (DESIGN.md: 5-10 Hz) from the newest
 report of each robot; its plan reaches the robots at their next cycle (one scan of latency, like the
@@ -20,7 +22,7 @@ from fleet.core import FleetConfig, FleetCore
 from msgs.config import param
 from msgs.messages import FormationPlan, RobotReport
 from msgs.wire import decode, encode
-from onboard.core import OnboardConfig, OnboardCore, StepOutput
+from onboard.core import OnboardConfig, OnboardCore, PendingStep, StepOutput
 from onboard.observation import ObservationSpec
 from onboard.odometry import OdometryConfig
 from onboard.policy import OnnxPolicy
@@ -103,15 +105,29 @@ class FastFleet:
         left, right = o.left_sign * out.left, o.right_sign * out.right
         return 0.5 * o.wheel_radius * (left + right), o.wheel_radius * (right - left) / o.track_width
 
+    def _plan_commands(self, pending: list[PendingStep]) -> list[tuple[float, float]]:
+        """Every robot's planner (v, w): the shared policy runs once over all robots that have an observation
+        (the same numbers as one run per robot; three robots' batch took 0.26 ms here, three runs 0.42 ms)."""
+        commands = [p.command for p in pending]
+        need = [i for i, p in enumerate(pending) if p.observation is not None]
+        if need:
+            actions = self.policy.act_many([pending[i].observation for i in need])
+            for i, action in zip(need, actions, strict=True):
+                commands[i] = action
+        return commands
+
     def step(self) -> FleetStep:
         w = self.world
         now = w.time
         plan = decode(self._plan_wire, FormationPlan) if self._plan_wire is not None else None
         self._plan_wire = None
         target = plan.target if plan is not None else None
+        pending = [core.sense(w.scan(i), w.wheel_state(i), plan, target, now)
+                   for i, core in enumerate(self.robots)]
+        commands = self._plan_commands(pending)
         outputs = []
-        for i, core in enumerate(self.robots):
-            out = core.step(w.scan(i), w.wheel_state(i), plan, target, now)
+        for core, p, command in zip(self.robots, pending, commands, strict=True):
+            out = core.finish(p, command)
             if plan is not None and plan.goal_for(core.cfg.robot_id) is not None:
                 self.stats.plans_delivered[core.cfg.robot_id] += 1
             payload = encode(out.report)

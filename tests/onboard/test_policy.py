@@ -61,6 +61,21 @@ def test_policy_accepts_its_own_spec_and_acts_inside_the_ranges(actor_onnx):
         assert 0.0 <= v <= 0.7 and -1.5 <= w <= 1.5
 
 
+def test_a_batch_of_observations_acts_as_each_observation_alone(actor_onnx):
+    spec = ObservationSpec()
+    policy = OnnxPolicy(actor_onnx, spec)
+    rng = np.random.default_rng(1)
+    observations = [
+        build_observation(
+            spec, rng.random((3, 40, 40)) > 0.9, rng.normal(0, 3, (8, 2)), rng.uniform([0, -1.5], [0.7, 1.5])
+        )
+        for _ in range(3)
+    ]
+    alone = [policy.act(o) for o in observations]
+    np.testing.assert_allclose(policy.act_many(observations), alone, atol=1e-6)
+    assert policy.act_many([]) == []
+
+
 def test_onnx_matches_torch_on_the_same_weights(actor_onnx):
     import torch
 

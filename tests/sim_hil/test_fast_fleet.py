@@ -7,6 +7,7 @@ import pytest
 from fleet.core import FleetConfig
 from onboard.core import OnboardCore
 from onboard.odometry import DiffDriveOdometry, OdometryConfig
+from sim_hil.evaluation import SHIPPED_MODEL
 from sim_hil.fast_fleet import FastFleet, FastFleetConfig
 from sim_hil.scenarios import load_scenario
 
@@ -21,6 +22,22 @@ def test_every_robot_receives_the_plans_the_coordinator_makes_at_its_rate():
     assert all(n >= made - 1 for n in ff.stats.plans_delivered.values())
     assert ff.stats.reports == 3 * len(steps)
     assert {o.report.mode.name for o in steps[-1].outputs} <= {"FOLLOW_PLAN"}
+
+
+@pytest.mark.skipif(not SHIPPED_MODEL.exists(), reason="no shipped policy")
+def test_the_batched_policy_drives_the_robots_as_one_policy_run_per_robot_would():
+    def fleet():
+        return FastFleet(load_scenario("crowd"), seed=0, cfg=FastFleetConfig(model_path=str(SHIPPED_MODEL)))
+
+    batched, one_by_one = fleet(), fleet()
+    policy = one_by_one.policy
+    policy.act_many = lambda observations: [policy.act(o) for o in observations]
+    for _ in range(20):
+        a, b = batched.step(), one_by_one.step()
+        for oa, ob in zip(a.outputs, b.outputs, strict=True):
+            assert oa.planner_v == pytest.approx(ob.planner_v, abs=1e-6)
+            assert oa.planner_w == pytest.approx(ob.planner_w, abs=1e-6)
+    assert any(o.planner_v > 0.0 for o in a.outputs)  # the policy drove: the comparison is not of zeros
 
 
 def test_the_robots_follow_the_target_into_the_hall_direction_without_colliding():
