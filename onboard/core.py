@@ -8,6 +8,7 @@ policy, then `finish`: the fast fleet calls the two halves itself to run all rob
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from collections.abc import Callable
@@ -117,12 +118,21 @@ class PendingStep:
     stages: StageClock
 
 
-def target_to_fleet(est: TargetEstimate, anchor: Pose2D) -> TargetEstimate:
-    """odom-frame estimate -> fleet frame: rotate position, velocity and both covariance blocks."""
-    c, s = math.cos(anchor.theta), math.sin(anchor.theta)
+@functools.lru_cache(maxsize=64)
+def rotations(theta: float) -> tuple[np.ndarray, np.ndarray]:
+    """(2, 2) rotation by theta and the (4, 4) one that turns a [x, y, vx, vy] state, read-only: a robot's
+    anchor is fixed, so its core rotates by the same angle every cycle."""
+    c, s = math.cos(theta), math.sin(theta)
     rot = np.array([[c, -s], [s, c]])
     big = np.zeros((4, 4))
     big[:2, :2] = big[2:, 2:] = rot
+    rot.flags.writeable = big.flags.writeable = False
+    return rot, big
+
+
+def target_to_fleet(est: TargetEstimate, anchor: Pose2D) -> TargetEstimate:
+    """odom-frame estimate -> fleet frame: rotate position, velocity and both covariance blocks."""
+    rot, big = rotations(anchor.theta)
     p = anchor.apply(np.array([est.x, est.y]))[0]
     vel = rot @ np.array([est.vx, est.vy])
     cov = big @ est.covariance @ big.T
@@ -192,7 +202,7 @@ class OnboardCore:
         """New scan -> map stack; returns its beams in the odom frame (NaN = no return) for the tracker."""
         if scan is None or (self.scan_stamp is not None and scan.stamp <= self.scan_stamp):
             return None
-        if not (math.isfinite(scan.stamp) and np.all(~np.isnan(scan.ranges))):
+        if not (math.isfinite(scan.stamp) and not np.isnan(scan.ranges).any()):
             self.scan_points = np.array([[math.nan, math.nan]])  # the governor stops on it
             self.scan_speeds = None
             self.scan_motion.reset()
@@ -255,8 +265,7 @@ class OnboardCore:
 
     def _fuse_fleet_target(self, ft: TargetEstimate) -> None:
         inv = self.anchor.inverse()
-        c, s = math.cos(inv.theta), math.sin(inv.theta)
-        rot = np.array([[c, -s], [s, c]])
+        rot, _ = rotations(inv.theta)
         t = max(ft.stamp, self.tracker.t)
         # carry a late estimate forward to the filter's time with its own velocity
         p_fleet = np.array([ft.x + ft.vx * (t - ft.stamp), ft.y + ft.vy * (t - ft.stamp)])
