@@ -73,8 +73,8 @@ class SafetyConfig:
         "unknown (the first scan)", "m/s", lo=0.0, hi=3.0,
     )
     near_margin: float = param(
-        0.05, "v is capped so that d(v) stays this much short of anything in the front half-plane", "m",
-        lo=0.0, hi=2.0,
+        0.05, "v is capped so that d(v) stays this much short of anything beside or ahead that closes in",
+        "m", lo=0.0, hi=2.0,
     )
 
 
