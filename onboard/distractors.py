@@ -6,6 +6,10 @@ The filter is the target's (same F, Q, R: a white-noise-acceleration model), vec
 plain numpy instead of N filterpy objects: the onboard cycle has 2 ms for everything, and with 2-D position
 measurements the update is a closed-form 2 x 2 inverse. A track remembers whether it was ever seen in the
 same scan as the target (`coexisted`): such an object is certainly not the target, whatever it does later.
+For the re-acquisition of a hidden target it also remembers whether it was first seen inside the target's
+gate (`born_in_gate`: it appeared where the target was expected, as the target coming out from behind a wall
+does, instead of walking in from elsewhere) and how its shape fitted the target's (`shape`: scans whose
+strict shape check passed minus scans whose failed; a robot of the formation, 5 cm smaller, scores below 0).
 
 Shapes: x (N, 4) as [x, y, vx, vy], P (N, 4, 4); candidates (M, 2).
 """
@@ -39,6 +43,8 @@ class Distractors:
         self.P = np.zeros((0, 4, 4))
         self.seen = np.zeros(0)
         self.coexisted = np.zeros(0, dtype=bool)
+        self.born_in_gate = np.zeros(0, dtype=bool)
+        self.shape = np.zeros(0, dtype=np.int64)
         self.t = -np.inf
 
     def __len__(self) -> int:
@@ -66,8 +72,21 @@ class Distractors:
         s_inv = _inv2(self.P[:, :2, :2] + self.r)
         return np.einsum("nmi,nij,nmj->nm", y, s_inv, y)
 
-    def update(self, tracks: np.ndarray, z: np.ndarray, stamp: float, with_target: bool) -> None:
-        """Tracks (k,) take the measurements z (k, 2); `with_target`: the target was measured in this scan."""
+    def log_det(self) -> np.ndarray:
+        """(N,) ln det S of each track's innovation covariance S = P_xy + R."""
+        s = self.P[:, :2, :2] + self.r
+        return np.log(s[:, 0, 0] * s[:, 1, 1] - s[:, 0, 1] * s[:, 1, 0])
+
+    def update(
+        self,
+        tracks: np.ndarray,
+        z: np.ndarray,
+        stamp: float,
+        with_target: bool,
+        shape_ok: np.ndarray | None = None,
+    ) -> None:
+        """Tracks (k,) take the measurements z (k, 2); `with_target`: the target was measured in this scan;
+        `shape_ok` (k,): whether each measurement passed the strict shape check (None: not checked)."""
         if not len(tracks):
             return
         p = self.P[tracks]
@@ -77,8 +96,19 @@ class Distractors:
         self.P[tracks] = 0.5 * (p + p.transpose(0, 2, 1))
         self.seen[tracks] = stamp
         self.coexisted[tracks] |= with_target
+        if shape_ok is not None:
+            self.shape[tracks] += np.where(shape_ok, 1, -1)
 
-    def spawn(self, z: np.ndarray, stamp: float, with_target: bool) -> None:
+    def spawn(
+        self,
+        z: np.ndarray,
+        stamp: float,
+        with_target: bool,
+        in_gate: np.ndarray | None = None,
+        shape_ok: np.ndarray | None = None,
+    ) -> None:
+        """New tracks on the measurements z (n, 2); `in_gate` (n,): inside the hidden target's gate;
+        `shape_ok` (n,) as for `update`."""
         n = len(z)
         if not n:
             return
@@ -86,6 +116,10 @@ class Distractors:
         self.P = np.concatenate([self.P, np.broadcast_to(self.p0, (n, 4, 4))])
         self.seen = np.concatenate([self.seen, np.full(n, stamp)])
         self.coexisted = np.concatenate([self.coexisted, np.full(n, with_target)])
+        born = np.zeros(n, dtype=bool) if in_gate is None else np.asarray(in_gate, dtype=bool)
+        self.born_in_gate = np.concatenate([self.born_in_gate, born])
+        score = np.zeros(n, dtype=np.int64) if shape_ok is None else np.where(shape_ok, 1, -1)
+        self.shape = np.concatenate([self.shape, score])
 
     def prune(self, stamp: float, keep: np.ndarray | None = None) -> None:
         """Forget tracks unseen for longer than the timeout, and those where `keep` (N,) is False."""
@@ -96,3 +130,4 @@ class Distractors:
             return
         self.x, self.P = self.x[alive], self.P[alive]
         self.seen, self.coexisted = self.seen[alive], self.coexisted[alive]
+        self.born_in_gate, self.shape = self.born_in_gate[alive], self.shape[alive]

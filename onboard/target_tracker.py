@@ -14,6 +14,27 @@ global nearest neighbour). An object that was ever seen in the same scan as the 
 target, and competes with it on equal terms, so a pedestrian who walks on beside the hidden target keeps its
 own identity instead of taking the target's; an object first seen while the target was hidden may be the
 target coming back, and only gets what the target's gate leaves.
+
+Re-acquiring a hidden target (the track coasting: the last scan did not see it). Over seconds of coasting the
+covariance grows until the chi-square gate is "anything within max_jump", and a robot of the formation or a
+passer-by in it was taken for the target (issue 9: 4 of 5 SIL runs). So a coasting track:
+- gates at `coast_jump` (0.8 m) from its prediction, not max_jump: after 5 s hidden the constant-velocity
+  prediction was 0.05-0.95 m off where the target came out, most often under 0.5 m (fast fleet, crowd, 30
+  seeds; a wider gate, 1.0 m, let more passers-by in);
+- takes only a body of the target's shape, checked strictly: the free-radius fit within radius_tolerance
+  whatever the number of returns (a visible track checks it from 6 returns on), and a fit RMS of at most
+  `coast_fit_rms`. The formation's robots are 5 cm smaller (0.20 m); on simulated arcs (1 degree beams,
+  1 cm noise) at 2-7 m the check passes 5-24 % of robot arcs and 88-100 % of the target's;
+- takes a body only once it has shown that shape in two scans more than it failed (a distractor track
+  `born_in_gate` with `shape` >= 1, this scan included), so one lucky robot arc is not enough, and the
+  target's return costs one scan (0.1 s) more;
+- leaves the bodies in view to their own tracks: a distractor track that was seen in the last scan keeps its
+  body whatever the target's gate says (tier 0), unless it is such a come-back body;
+- competes with a known object that is out of view too (coexisted, unseen last scan) by likelihood, d^2 +
+  ln det S, not d^2 alone: a tight track explains a body better than a coasting one's wide gate.
+A visible track (seen in the last scan) shares out as before. A LOST track that the fleet's estimate
+re-designates keeps its distractors, and the designation takes neither a body known not to be the target in
+view nor, while one of the target's shape lies within designate_radius, a body of another shape.
 """
 
 from __future__ import annotations
@@ -65,6 +86,20 @@ class TrackerConfig:
         "m",
         lo=0.001,
         hi=2.0,
+    )
+    coast_jump: float = param(
+        0.8,
+        "largest distance between a coasting track's prediction and the candidate that re-acquires it",
+        "m",
+        lo=0.05,
+        hi=10.0,
+    )
+    coast_fit_rms: float = param(
+        0.013,
+        "a coasting track is re-acquired only by a cluster whose circle fit leaves at most this RMS residual",
+        "m",
+        lo=0.001,
+        hi=1.0,
     )
     max_speed: float = param(2.0, "velocity estimates are clipped to this speed", "m/s", lo=0.1, hi=20.0)
     distractor_margin: float = param(
@@ -238,6 +273,7 @@ class TargetTracker:
         self.hint: np.ndarray | None = None
         self.last_distance2: float | None = None  # Mahalanobis d^2 of the last accepted lidar measurement
         self._q_memo: dict[float, np.ndarray] = {}
+        self._scan_t = -math.inf  # stamp of the last scan
         self.distractors = Distractors(
             cfg.measurement_std, cfg.accel_std, cfg.init_speed_std, cfg.lost_timeout
         )
@@ -246,11 +282,13 @@ class TargetTracker:
     def active(self) -> bool:
         return self.kf is not None
 
-    def designate(self, hint: np.ndarray) -> None:
-        """Forget the track; the next scan initialises it on the candidate nearest `hint` (odom frame)."""
+    def designate(self, hint: np.ndarray, keep_distractors: bool = False) -> None:
+        """Forget the track; the next scan initialises it on the candidate nearest `hint` (odom frame).
+        `keep_distractors`: the objects known not to be the target stay known, and are not taken."""
         self.kf = None
         self.hint = np.asarray(hint, dtype=np.float64).reshape(2)
-        self.distractors.clear()
+        if not keep_distractors:
+            self.distractors.clear()
 
     def _start(self, z: np.ndarray, stamp: float) -> None:
         kf = KalmanFilter(dim_x=4, dim_z=2)
@@ -301,16 +339,26 @@ class TargetTracker:
             self.kf.x[2:] *= self.cfg.max_speed / speed
 
     def candidates(self, clusters: list[Cluster], sensor: np.ndarray) -> np.ndarray:
+        """(M, 2) fitted centres of the clusters that look like the target (`_candidates`)."""
+        return self._candidates(clusters, sensor, strict=False)[0]
+
+    def _candidates(
+        self, clusters: list[Cluster], sensor: np.ndarray, strict: bool
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(M, 2) fitted centres of the clusters that look like the target: the right size, and a circle of
         the target's radius fits them (RMS residual <= max_fit_rms); one per body. With a track, a cluster
         near the prediction that fails (the target touching a pedestrian or a wall merges into one segment)
         is tried again on its points near the prediction alone. With a track, clusters up to
-        `distractor_margin` beyond the gate's reach count too: the objects the target could be taken for."""
+        `distractor_margin` beyond the gate's reach count too: the objects the target could be taken for.
+        Also (M,) whether each passed the strict shape check (`strict` only, else all False): its radius
+        measured (free circle fit) within radius_tolerance whatever its number of returns, and a fit RMS of
+        at most coast_fit_rms."""
         c = self.cfg
+        none = (np.zeros((0, 2)), np.zeros(0, dtype=bool))
         pred = None if self.kf is None else self.kf.x[:2]
         ref, reach = (pred, c.max_jump) if pred is not None else (self.hint, c.designate_radius)
         if ref is None or not clusters:
-            return np.zeros((0, 2))
+            return none
         # Only clusters that could pass the gate, or be taken for the target soon, are worth a fit (a scan
         # holds tens of clusters): a cheap lower bound on their distance first, from centroid and extent.
         limit = reach + (c.distractor_margin if pred is not None else 0.0)
@@ -318,7 +366,7 @@ class TargetTracker:
         bound = np.hypot(*(centroids - ref).T) - np.array([k.extent for k in clusters]) - c.target_radius
         near_ones = [clusters[i] for i in np.flatnonzero(bound <= limit)]
         if not near_ones:
-            return np.zeros((0, 2))
+            return none
         arcs = _Arcs.of([k.points for k in near_ones])
         near = (
             np.minimum.reduceat(np.abs(arcs.points - complex(ref[0], ref[1])), arcs.starts) - c.target_radius
@@ -331,33 +379,48 @@ class TargetTracker:
         fits = np.flatnonzero(sized & (near <= limit))
         fitted = np.zeros(len(near_ones), dtype=bool)
         found: dict[int, np.ndarray] = {}
+        shaped: dict[int, bool] = {}
         if len(fits):
             sub = arcs.subset(sized & (near <= limit))
             centres = circle_centers(sub, c.target_radius, sensor)
-            ok = fit_rmss(sub, centres, c.target_radius) <= c.max_fit_rms
+            rms = fit_rmss(sub, centres, c.target_radius)
+            ok = rms <= c.max_fit_rms
             fitted[fits[ok]] = True
             # enough of the arc to measure its radius: an object of another size is not the target
-            check = ok & (sub.counts >= 6)
+            check = ok & (sub.counts >= 6) if not strict else ok
             radius_ok = ~check
+            radius_fits = np.zeros(len(fits), dtype=bool)
             if check.any():
                 radius = free_radii(sub.subset(check), centres[check])
-                radius_ok[check] = np.abs(radius - c.target_radius) <= c.radius_tolerance
+                radius_fits[check] = np.abs(radius - c.target_radius) <= c.radius_tolerance
+                radius_ok[check] = radius_fits[check] | (strict & (sub.counts[check] < 6))
             found = dict(zip(fits[ok & radius_ok].tolist(), centres[ok & radius_ok], strict=True))
+            if strict:
+                good = radius_fits & (rms <= c.coast_fit_rms)
+                shaped = dict(zip(fits.tolist(), good.tolist(), strict=True))
         if pred is not None:
             for i in np.flatnonzero(~fitted & (near <= reach)):
                 pts = near_ones[i].points
                 centre, _ = robust_circle(pts, c.target_radius, pred, 3.0 * c.measurement_std)
                 arc = pts[np.abs(np.hypot(*(pts - centre).T) - c.target_radius) <= 3.0 * c.measurement_std]
-                if (
-                    len(arc) >= max(3, c.min_points)
-                    and fit_rms(arc, centre, c.target_radius) <= c.max_fit_rms
-                    and (
-                        len(arc) < 6 or abs(free_radius(arc, centre) - c.target_radius) <= c.radius_tolerance
-                    )
-                ):
-                    found[int(i)] = centre
-        out = [found[i] for i in sorted(found)]
-        return _one_per_body(np.array(out).reshape(-1, 2), c.target_radius)
+                if len(arc) < max(3, c.min_points):
+                    continue
+                rms = fit_rms(arc, centre, c.target_radius)
+                if rms > c.max_fit_rms:
+                    continue
+                radius_fits = len(arc) >= 6 or strict
+                if radius_fits:
+                    radius_fits = abs(free_radius(arc, centre) - c.target_radius) <= c.radius_tolerance
+                    if len(arc) >= 6 and not radius_fits:
+                        continue
+                found[int(i)] = centre
+                shaped[int(i)] = strict and radius_fits and rms <= c.coast_fit_rms
+        order = sorted(found)
+        centres, groups = _one_per_body(np.array([found[i] for i in order]).reshape(-1, 2), c.target_radius)
+        good = np.zeros(len(centres), dtype=bool)
+        for i, g in zip(order, groups, strict=True):
+            good[g] |= shaped.get(i, False)
+        return centres, good
 
     def _occluders(self, cands: np.ndarray, sensor: np.ndarray) -> np.ndarray:
         """(M,) True for candidates standing between the sensor and the predicted target, covering it: the
@@ -376,27 +439,53 @@ class TargetTracker:
     def step(self, clusters: list[Cluster], sensor: np.ndarray, stamp: float) -> TargetEstimate | None:
         """One scan: clusters and the lidar position, both in the odom frame, at the scan's stamp."""
         sensor = np.asarray(sensor, dtype=np.float64)
-        cands = self.candidates(clusters, sensor)
+        previous, self._scan_t = self._scan_t, stamp
+        coasting = self.kf is not None and self.last_seen < previous  # the last scan did not see the target
+        cands, shaped = self._candidates(clusters, sensor, strict=coasting or self.kf is None)
         self.last_distance2 = None
         if self.kf is None:
             if self.hint is not None and len(cands):
+                # the nearest body of the target's shape, if one is near: not a robot of the formation beside
+                # it; and never a body in view that is known not to be the target
                 d = np.hypot(*(cands - self.hint).T)
-                k = int(np.argmin(d))
+                dis = self.distractors
+                dis.predict(stamp)
+                known = dis.coexisted & (dis.seen >= previous)
+                d[(dis.mahalanobis2(cands)[known] <= self.cfg.gate_chi2).any(axis=0)] = np.inf
+                k = int(np.argmin(np.where(shaped & (d <= self.cfg.designate_radius), d - 1e3, d)))
                 if d[k] <= self.cfg.designate_radius:
                     self._start(cands[k], stamp)
-                    self.distractors.predict(stamp)
-                    self.distractors.spawn(np.delete(cands, k, axis=0), stamp, with_target=True)
+                    dis.clear()
+                    dis.predict(stamp)
+                    dis.spawn(np.delete(cands, k, axis=0), stamp, with_target=True)
             return self.estimate(stamp)
         self.predict(stamp)
         self.distractors.predict(stamp)
         r = self.kf.R
         d2 = self._mahalanobis2_all(cands, r)
-        d2[np.hypot(*(cands - self.kf.x[:2]).T) > self.cfg.max_jump] = np.inf
+        reach = min(self.cfg.max_jump, self.cfg.coast_jump) if coasting else self.cfg.max_jump
+        d2[np.hypot(*(cands - self.kf.x[:2]).T) > reach] = np.inf
         d2[self._occluders(cands, sensor)] = np.inf
         d2[d2 > self.cfg.gate_chi2] = np.inf
+        in_gate = np.isfinite(d2)
         others = self.distractors.mahalanobis2(cands)
         others[others > self.cfg.gate_chi2] = np.inf
-        taken = _share_out(np.vstack([d2[None], others]), np.append(True, self.distractors.coexisted))
+        dis = self.distractors
+        if coasting:
+            # see the module docstring: the bodies in view keep theirs; the hidden target takes a body of
+            # its shape that appeared in its gate and kept that shape, or competes with an object that went
+            # out of view beside it
+            comeback = dis.born_in_gate & ~dis.coexisted & (dis.shape >= 1)
+            in_view = (dis.seen >= previous) & ~comeback
+            rival = dis.coexisted & ~in_view & ~comeback
+            d2[~(shaped & np.isfinite(others[comeback | rival]).any(axis=0))] = np.inf
+            tier = np.append(1, np.where(in_view, 0, np.where(rival, 1, 2)))
+            (a, b), (_, d) = (self.kf.P[:2, :2] + r).tolist()
+            cost = np.vstack([d2[None] + math.log(a * d - b * b), others + dis.log_det()[:, None]])
+        else:
+            tier = np.append(0, np.where(dis.coexisted, 0, 1))
+            cost = np.vstack([d2[None], others])
+        taken = _share_out(cost, tier)
         seen = taken[0] >= 0
         if seen:
             k = int(taken[0])
@@ -404,10 +493,14 @@ class TargetTracker:
             self.last_seen = stamp
             self.last_distance2 = float(d2[k])
         tracks = np.flatnonzero(taken[1:] >= 0)
-        self.distractors.update(tracks, cands[taken[1:][tracks]], stamp, with_target=seen)
+        z = taken[1:][tracks]
+        dis.update(tracks, cands[z], stamp, with_target=seen, shape_ok=shaped[z] if coasting else None)
         free = np.ones(len(cands), dtype=bool)
         free[taken[taken >= 0]] = False
-        self.distractors.spawn(cands[free], stamp, with_target=seen)
+        if coasting:
+            dis.spawn(cands[free], stamp, with_target=seen, in_gate=in_gate[free], shape_ok=shaped[free])
+        else:
+            dis.spawn(cands[free], stamp, with_target=seen)
         # a track on the very spot of the target is the target (one first seen while it was hidden)
         apart = np.hypot(*(self.distractors.x[:, :2] - self.kf.x[:2]).T) > self.cfg.target_radius
         self.distractors.prune(stamp, apart if seen else None)
@@ -422,7 +515,7 @@ class TargetTracker:
         if not (np.isfinite(z).all() and np.isfinite(r).all()):
             return False
         if self.kf is None or self.status(stamp) is TargetStatus.LOST:
-            self.designate(z)
+            self.designate(z, keep_distractors=True)
             return False
         self.predict(stamp)
         if self.mahalanobis2(z, r) > self.cfg.gate_chi2:
@@ -452,35 +545,38 @@ class TargetTracker:
         )
 
 
-def _one_per_body(centres: np.ndarray, radius: float) -> np.ndarray:
+def _one_per_body(centres: np.ndarray, radius: float) -> tuple[np.ndarray, list[int]]:
     """Merge (mean) centres closer than `radius`: two bodies of that radius are at least 2 radius apart, so
-    these are one body whose arc a dropped return or a range jump cut into two clusters. (A handful of
-    centres: plain floats.)"""
+    these are one body whose arc a dropped return or a range jump cut into two clusters. Returns the bodies'
+    centres and the body of each input centre. (A handful of centres: plain floats.)"""
     groups: list[list[tuple[float, float]]] = []
+    body: list[int] = []
     for x, y in centres.tolist():
-        for group in groups:
+        for k, group in enumerate(groups):
             if math.hypot(x - group[0][0], y - group[0][1]) < radius:
                 group.append((x, y))
+                body.append(k)
                 break
         else:
+            body.append(len(groups))
             groups.append([(x, y)])
     means = [(sum(p[0] for p in g) / len(g), sum(p[1] for p in g) / len(g)) for g in groups]
-    return np.array(means).reshape(-1, 2)
+    return np.array(means).reshape(-1, 2), body
 
 
-def _share_out(cost: np.ndarray, first: np.ndarray) -> np.ndarray:
+def _share_out(cost: np.ndarray, tier: np.ndarray) -> np.ndarray:
     """Greedy global nearest neighbour: (T, M) d^2 of M candidates from T tracks (inf: outside the gate), and
-    (T,) whether a track is in the first tier. Pairs are taken by least d^2, the first tier's before the
-    rest's, each track and candidate at most once. Returns (T,) the candidate each track took, or -1."""
+    (T,) each track's tier. Pairs are taken by least d^2, a lower tier's before a higher one's, each track and
+    candidate at most once. Returns (T,) the candidate each track took, or -1."""
     n_tracks, m = cost.shape
     taken = np.full(n_tracks, -1)
     if not m:
         return taken
     flat = cost.ravel()
     pairs = np.flatnonzero(np.isfinite(flat))  # only gated pairs can be taken
-    tier = np.repeat(np.where(first, 0, 1), m)[pairs]
+    tiers = np.repeat(tier, m)[pairs]
     used = np.zeros(m, dtype=bool)
-    for idx in pairs[np.lexsort((flat[pairs], tier))].tolist():
+    for idx in pairs[np.lexsort((flat[pairs], tiers))].tolist():
         i, j = divmod(idx, m)
         if taken[i] < 0 and not used[j]:
             taken[i], used[j] = j, True

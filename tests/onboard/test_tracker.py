@@ -75,7 +75,10 @@ def test_a_pedestrian_seen_beside_the_target_keeps_its_identity_while_the_target
     for k in range(10, 25):  # the target is hidden for 1.5 s; its gate grows past the pedestrian
         est = trk.step([arc([3.0, 0.75])], SENSOR, 0.1 * k)
         assert est.status is TargetStatus.OCCLUDED and abs(est.y) < 0.05
-    est = trk.step([arc([3.05, 0.1]), arc([3.0, 0.75])], SENSOR, 2.5)  # and comes back
+    # and comes back: re-acquired once it has shown the target's shape in two scans
+    est = trk.step([arc([3.05, 0.1]), arc([3.0, 0.75])], SENSOR, 2.5)
+    assert est.status is TargetStatus.OCCLUDED
+    est = trk.step([arc([3.05, 0.1]), arc([3.0, 0.75])], SENSOR, 2.6)
     assert est.status is TargetStatus.TRACKING and np.hypot(est.x - 3.05, est.y - 0.1) < 0.05
 
 
@@ -193,3 +196,55 @@ def test_reacquires_after_occlusion_and_keeps_identity_in_95_percent_of_50_episo
     )
     assert len(occluded) >= 10, "the episodes must contain occlusions to test anything"
     assert rate >= 0.95
+
+
+def _coasting_track(seconds):
+    """A track on a target standing at (3, 0), then hidden for `seconds` (no returns)."""
+    trk = TargetTracker(CFG)
+    trk.designate(np.array([3.0, 0.0]))
+    for k in range(10):
+        trk.step([arc([3.0, 0.0])], SENSOR, 0.1 * k)
+    steps = int(round(seconds / 0.1))
+    for k in range(10, 10 + steps):
+        trk.step([], SENSOR, 0.1 * k)
+    return trk, 0.1 * (10 + steps)
+
+
+def test_a_robot_sized_body_near_a_coasting_track_is_not_taken():
+    # a robot of the formation (radius 0.2 m) comes into view 0.4 m from the hidden target's prediction, seen
+    # with 5 returns only: too few for the radius check a visible track makes, but a coasting track makes it
+    trk, t = _coasting_track(2.0)
+    for k in range(20):
+        est = trk.step([arc([3.1, 0.4], radius=0.2, n=5)], SENSOR, t + 0.1 * k)
+        assert est.status is not TargetStatus.TRACKING
+        assert np.hypot(est.x - 3.0, est.y) < 0.05
+
+
+def test_the_target_coming_out_near_the_prediction_is_taken_back():
+    trk, t = _coasting_track(4.0)  # LOST by now, still coasting
+    assert trk.status(t) is TargetStatus.LOST
+    est = trk.step([arc([3.3, 0.3])], SENSOR, t)  # appears 0.42 m off the prediction
+    assert est.status is not TargetStatus.TRACKING  # one scan is not yet enough
+    est = trk.step([arc([3.3, 0.3])], SENSOR, t + 0.1)
+    assert est.status is TargetStatus.TRACKING and np.hypot(est.x - 3.3, est.y - 0.3) < 0.05
+
+
+def test_a_body_that_walks_into_a_coasting_gate_from_outside_is_not_taken():
+    # first seen while the target was hidden, but 1.5 m off its prediction: it walked in, it did not come out
+    trk, t = _coasting_track(1.0)
+    for k in range(12):
+        est = trk.step([arc([3.0, 1.5 - 0.1 * k])], SENSOR, t + 0.1 * k)
+        assert est.status is not TargetStatus.TRACKING and abs(est.y) < 0.05
+
+
+def test_a_lost_track_redesignated_by_the_fleet_skips_a_known_body_in_view():
+    trk = TargetTracker(CFG)
+    trk.designate(np.array([3.0, 0.0]))
+    for k in range(10):  # the pedestrian at (3, 0.7) is seen beside the target
+        trk.step([arc([3.0, 0.0]), arc([3.0, 0.7])], SENSOR, 0.1 * k)
+    for k in range(10, 45):  # the target hidden until the track is LOST
+        trk.step([arc([3.0, 0.7])], SENSOR, 0.1 * k)
+    assert trk.status(4.4) is TargetStatus.LOST
+    trk.update_external(np.array([3.0, 0.6]), np.eye(2) * 0.01, 4.4)  # nearer the pedestrian than the target
+    est = trk.step([arc([3.0, 0.7]), arc([3.1, -0.2])], SENSOR, 4.5)
+    assert est.status is TargetStatus.TRACKING and np.hypot(est.x - 3.1, est.y + 0.2) < 0.05

@@ -135,9 +135,10 @@ def test_zenoh_link_cut_robot_declared_lost_within_the_lease_and_rejoins(tmp_pat
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=False,
-    reason="measured: plans flow, no robot stops, a TRACKING plan 0.02-1.6 s after the occlusion, but in 4 "
-    "of 5 runs a robot's coasting onboard track took another body during the occlusion, and all 5 runs "
-    "ended 0.5-1.9 m off the target (onboard/target_tracker.py identity, docs/faults.md)",
+    reason="measured, 6 runs (4 pass): plans flow, no robot stops, no robot takes another body during the "
+    "occlusion (plans LOST to its end), but one run ended 0.51 m off (bound 0.5, fleet frame, odometry "
+    "included) and in one the plan was TRACKING only 3.9 s after it (one robot TRACKING at 0.8 s) "
+    "(docs/faults.md)",
 )
 def test_target_occluded_the_fleet_searches_around_its_estimate_and_reacquires(tmp_path):
     def reacquired(sil) -> bool:
