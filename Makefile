@@ -23,7 +23,8 @@ demo: $(STAMP)
 	$(BIN)/follow-sim run $(DEMO_ARGS)
 
 # Not in CI: 30 min of the demo fleet; memory of every process after 5 min vs at the end, tracebacks in the logs.
-SOAK_ARGS ?= --scenario crowd --robots 3 --duration 1800 --soak-warmup 300 --no-record --out out/soak
+SOAK_ARGS ?= --scenario crowd --robots 3 --duration 1800 --soak-warmup 300 --redesignate-after 15 --no-record \
+             --out out/soak
 soak: $(STAMP)
 	$(BIN)/follow-sim run $(SOAK_ARGS)
 

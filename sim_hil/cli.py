@@ -128,7 +128,8 @@ def _run(args: argparse.Namespace) -> int:
     cfg = SilConfig(scenario=args.scenario, robots=args.robots, seed=args.seed, out=Path(args.out),
                     model="auto" if args.model is None else args.model, world_hz=args.world_hz,
                     fleet_mode=args.mode, record_mcap=not args.no_record, faults=tuple(args.fault),
-                    wheel_bias=dict(args.wheel_bias), soak_warmup=args.soak_warmup)
+                    wheel_bias=dict(args.wheel_bias), soak_warmup=args.soak_warmup,
+                    redesignate_after=args.redesignate_after)
 
     def progress(text: str) -> None:
         print(f"[follow-sim run] {text}", file=sys.stderr, flush=True)
@@ -164,6 +165,9 @@ def add_run(sub) -> None:
                    help="that robot's true wheel radius is (1 + FRACTION) x the nominal: odometry drift")
     p.add_argument("--soak-warmup", type=float, default=None, metavar="S",
                    help="soak figures: each process's memory after S s and at the end; tracebacks in logs")
+    p.add_argument("--redesignate-after", type=float, default=None, metavar="S",
+                   help="soak: when no robot has tracked the target for S s, the operator designates it "
+                   "again at its true position (counted in the soak figures)")
     p.set_defaults(func=_run)
 
 

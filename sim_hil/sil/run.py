@@ -71,6 +71,9 @@ class SilConfig:
     faults: tuple[Fault, ...] = ()  # sim_hil.sil.faults; each robot-join adds a dormant robot to the world
     wheel_bias: dict[str, float] = field(default_factory=dict)  # robot id -> true/nominal wheel radius - 1
     soak_warmup: float | None = None  # s: sample each process's memory then and at the end (sil.soak)
+    # s: when no robot has reported the target TRACKING for this long, the operator designates it again at
+    # its true position (`follow-fleet target --at X Y`), as a person watching the fleet would; None: never
+    redesignate_after: float | None = None
 
 
 def free_port() -> int:
@@ -453,6 +456,32 @@ class SilRun:
             if progress is not None:
                 progress(self.progress_line())
 
+    def run_watched(self, duration: float, progress=None) -> list[dict[str, Any]]:
+        """`run_for`, with the operator re-designating the target whenever no robot has tracked it for
+        `cfg.redesignate_after` s. Returns the re-designations: run time, where, and what the command said."""
+        if self.cfg.redesignate_after is None:
+            self.run_for(duration, progress)
+            return []
+        done: list[dict[str, Any]] = []
+        end = time.monotonic() + duration
+        last_tracked = time.monotonic()
+        while (left := end - time.monotonic()) > 0:
+            self.run_for(min(1.0, left), progress)
+            now = time.monotonic()
+            statuses = [self.tap.report(rid) for rid in self.alive_ids(now)]
+            if any(r is not None and _target_status(r) is TargetStatus.TRACKING for r in statuses):
+                last_tracked = now
+            elif now - last_tracked > self.cfg.redesignate_after:
+                with self.runner.lock:
+                    x, y = (float(v) for v in self.world.target_pose[:2])
+                said = self.operator("target", "--at", f"{x:.3f}", f"{y:.3f}")
+                done.append({"t_s": round(now - self.started_at, 1), "at": [round(x, 2), round(y, 2)],
+                             "said": said})
+                log.warning("sil event=redesignate t=%.1f x=%.2f y=%.2f said=%s", now - self.started_at, x, y,
+                            said)
+                last_tracked = now
+        return done
+
     def progress_line(self) -> str:
         w = self.world
         with self.runner.lock:
@@ -620,9 +649,9 @@ def run_sil(cfg: SilConfig, duration: float, progress=None) -> dict[str, Any]:
                 sil.run_for(duration, progress)
                 return sil.finish()
             warmup = min(cfg.soak_warmup, duration)
-            sil.run_for(warmup, progress)
+            redesignated = sil.run_watched(warmup, progress)
             warm = sil.rss()
-            sil.run_for(duration - warmup, progress)
+            redesignated += sil.run_watched(duration - warmup, progress)
             end = sil.rss()
             result = sil.finish()
             growth = memory_growth(warm, end)
@@ -638,6 +667,7 @@ def run_sil(cfg: SilConfig, duration: float, progress=None) -> dict[str, Any]:
                     default=None,
                 ),
                 "tracebacks": tracebacks(sil.run_dir),
+                "redesignations": redesignated,
             }
             return result
     finally:
