@@ -5,11 +5,16 @@ their Euclidean distance is <= max_gap (the classic 'jump distance' segmentation
 2005).
 A gap of missing returns (inf) also splits. With a full 360-degree scan the last and first beams are
 neighbours.
+
+`segment` returns the clusters as `Clusters`: a sequence of `Cluster` whose fields are also held as arrays,
+one row per cluster, and whose points are one array in cluster order; a `Cluster` object is made only when
+asked for (the tracker reads the arrays, and a scan has tens of clusters).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,9 +41,68 @@ class Cluster:
     extent: float = math.inf  # metres, largest distance of a point from the centroid (inf: not computed)
 
 
+class Clusters(Sequence[Cluster]):
+    """Clusters in beam order: cluster k owns points[starts[k]:starts[k] + counts[k]]; centroids (K, 2),
+    widths, extents (K,), first_beams, last_beams (K,) as in `Cluster`."""
+
+    __slots__ = ("points", "starts", "counts", "centroids", "widths", "extents", "first_beams", "last_beams")
+
+    def __init__(
+        self,
+        points: np.ndarray,
+        counts: np.ndarray,
+        centroids: np.ndarray,
+        widths: np.ndarray,
+        extents: np.ndarray,
+        first_beams: np.ndarray,
+        last_beams: np.ndarray,
+    ) -> None:
+        self.points, self.counts = points, counts
+        self.starts = np.cumsum(counts) - counts
+        self.centroids, self.widths, self.extents = centroids, widths, extents
+        self.first_beams, self.last_beams = first_beams, last_beams
+
+    @staticmethod
+    def of(clusters: Sequence[Cluster]) -> Clusters:
+        """The arrays of any sequence of clusters (a `Clusters` is returned as it is)."""
+        if isinstance(clusters, Clusters):
+            return clusters
+        ks = list(clusters)
+        return Clusters(
+            np.concatenate([k.points for k in ks]).reshape(-1, 2) if ks else np.zeros((0, 2)),
+            np.array([len(k.points) for k in ks], dtype=np.int64),
+            np.array([k.centroid for k in ks], dtype=np.float64).reshape(-1, 2),
+            np.array([k.width for k in ks], dtype=np.float64),
+            np.array([k.extent for k in ks], dtype=np.float64),
+            np.array([k.first_beam for k in ks], dtype=np.int64),
+            np.array([k.last_beam for k in ks], dtype=np.int64),
+        )
+
+    def __len__(self) -> int:
+        return len(self.counts)
+
+    def _one(self, k: int) -> Cluster:
+        s = int(self.starts[k])
+        return Cluster(
+            self.points[s : s + int(self.counts[k])],
+            self.centroids[k],
+            float(self.widths[k]),
+            int(self.first_beams[k]),
+            int(self.last_beams[k]),
+            float(self.extents[k]),
+        )
+
+    def __getitem__(self, k):  # int -> Cluster, slice -> list[Cluster]
+        if isinstance(k, slice):
+            return [self._one(i) for i in range(*k.indices(len(self)))]
+        if not -len(self) <= k < len(self):
+            raise IndexError(k)
+        return self._one(k % len(self))
+
+
 def segment(
     ranges: np.ndarray, points: np.ndarray, angle_increment: float, cfg: ClusterConfig
-) -> list[Cluster]:
+) -> Clusters:
     """ranges (N,) raw (inf = no return), points (N, 2) the beams as points in any frame (rows of invalid
     beams
     are ignored). Returns clusters in beam order (a cluster across a full circle's seam comes last)."""
@@ -46,7 +110,7 @@ def segment(
     n = r.size
     ok = np.isfinite(r)
     if not ok.any():
-        return []
+        return Clusters.of([])
     full_circle = abs(angle_increment * n) >= 2.0 * math.pi - 1e-6
     r_next = np.concatenate((r[1:], r[:1]))
     step = np.concatenate((points[1:], points[:1])) - points
@@ -77,18 +141,15 @@ def segment(
     centroids = sums / counts[:, None]
     off = pts - np.repeat(centroids, counts, axis=0)
     extents = np.maximum.reduceat(np.hypot(off[:, 0], off[:, 1]), starts)
-    # one bulk conversion to Python numbers per field: a scan has tens of clusters
-    clusters = [
-        Cluster(pts[s : e + 1], centroid, width, first, last, extent)
-        for s, e, centroid, width, first, last, extent in zip(
-            starts.tolist(),
-            ends.tolist(),
-            centroids,
-            widths.tolist(),
-            order[starts].tolist(),
-            order[ends].tolist(),
-            extents.tolist(),
-            strict=True,
-        )
-    ]
-    return sorted(clusters, key=lambda c: c.first_beam)
+    # in beam order (a cluster across the seam last), each cluster's points with it
+    order_k = np.argsort(order[starts], kind="stable")
+    rows = np.repeat(starts[order_k] - (np.cumsum(counts[order_k]) - counts[order_k]), counts[order_k])
+    return Clusters(
+        pts[rows + np.arange(rows.size)],
+        counts[order_k],
+        centroids[order_k],
+        widths[order_k],
+        extents[order_k],
+        order[starts][order_k],
+        order[ends][order_k],
+    )

@@ -40,6 +40,7 @@ view nor, while one of the target's shape lies within designate_radius, a body o
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,7 +49,7 @@ from filterpy.kalman import KalmanFilter
 
 from msgs.config import param
 from msgs.messages import TargetEstimate, TargetStatus
-from onboard.clusters import Cluster
+from onboard.clusters import Cluster, Clusters
 from onboard.distractors import Distractors
 
 
@@ -162,6 +163,8 @@ class _Arcs:
 
     def subset(self, keep: np.ndarray) -> _Arcs:
         """The fits where `keep` (fits,) is True, in their order."""
+        if keep.all():
+            return self
         counts = self.counts[keep]
         starts = np.cumsum(counts) - counts
         owner = np.repeat(np.arange(len(counts)), counts)
@@ -259,6 +262,9 @@ def fit_rms(points: np.ndarray, centre: np.ndarray, radius: float) -> float:
     return float(np.sqrt(np.mean((np.hypot(*(points - centre).T) - radius) ** 2)))
 
 
+_EYE4 = np.eye(4)
+
+
 class TargetTracker:
     """One target. `designate(hint, now)`, then `step(clusters, sensor, stamp)` every scan;
     `estimate(now)`."""
@@ -303,11 +309,14 @@ class TargetTracker:
         if self.kf is None or stamp <= self.t:
             return
         dt = stamp - self.t
-        self.kf.F = np.array(
+        kf = self.kf
+        kf.F = np.array(
             [[1.0, 0.0, dt, 0.0], [0.0, 1.0, 0.0, dt], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
         )
-        self.kf.Q = self._q(dt)
-        self.kf.predict()
+        kf.Q = self._q(dt)
+        # filterpy's predict (x = F x, P = F P F^T + Q) without its prior copies
+        kf.x = kf.F @ kf.x
+        kf.P = kf.F @ kf.P @ kf.F.T + kf.Q
         self.t = stamp
 
     def _q(self, dt: float) -> np.ndarray:
@@ -322,9 +331,7 @@ class TargetTracker:
         return q
 
     def mahalanobis2(self, z: np.ndarray, r: np.ndarray) -> float:
-        y = z - self.H @ self.kf.x
-        s = self.H @ self.kf.P @ self.H.T + r
-        return float(y @ np.linalg.solve(s, y))
+        return float(self._mahalanobis2_all(np.asarray(z, dtype=np.float64).reshape(1, 2), r)[0])
 
     def _mahalanobis2_all(self, zs: np.ndarray, r: np.ndarray) -> np.ndarray:
         """`mahalanobis2` of (M, 2) measurements with one covariance, by the closed-form 2 x 2 inverse."""
@@ -333,17 +340,27 @@ class TargetTracker:
         return (d * y0 * y0 - 2.0 * b * y0 * y1 + a * y1 * y1) / (a * d - b * b)
 
     def _update(self, z: np.ndarray, r: np.ndarray) -> None:
-        self.kf.update(z, R=r)
+        """filterpy's update (Joseph form) for H = [I 0], with the closed-form 2 x 2 inverse and without its
+        copies of the posterior: most of its time at this size."""
+        kf = self.kf
+        pht = kf.P[:, :2]
+        (a, b), (c, d) = (pht[:2] + r).tolist()
+        det = a * d - b * c
+        k = pht @ np.array([[d / det, -b / det], [-c / det, a / det]])
+        kf.x = kf.x + k @ (z - kf.x[:2])
+        i_kh = _EYE4.copy()
+        i_kh[:, :2] -= k
+        kf.P = i_kh @ kf.P @ i_kh.T + k @ r @ k.T
         speed = math.hypot(self.kf.x[2], self.kf.x[3])
         if speed > self.cfg.max_speed:
             self.kf.x[2:] *= self.cfg.max_speed / speed
 
-    def candidates(self, clusters: list[Cluster], sensor: np.ndarray) -> np.ndarray:
+    def candidates(self, clusters: Sequence[Cluster], sensor: np.ndarray) -> np.ndarray:
         """(M, 2) fitted centres of the clusters that look like the target (`_candidates`)."""
         return self._candidates(clusters, sensor, strict=False)[0]
 
     def _candidates(
-        self, clusters: list[Cluster], sensor: np.ndarray, strict: bool
+        self, clusters: Sequence[Cluster], sensor: np.ndarray, strict: bool
     ) -> tuple[np.ndarray, np.ndarray]:
         """(M, 2) fitted centres of the clusters that look like the target: the right size, and a circle of
         the target's radius fits them (RMS residual <= max_fit_rms); one per body. With a track, a cluster
@@ -362,16 +379,21 @@ class TargetTracker:
         # Only clusters that could pass the gate, or be taken for the target soon, are worth a fit (a scan
         # holds tens of clusters): a cheap lower bound on their distance first, from centroid and extent.
         limit = reach + (c.distractor_margin if pred is not None else 0.0)
-        centroids = np.array([k.centroid for k in clusters])
-        bound = np.hypot(*(centroids - ref).T) - np.array([k.extent for k in clusters]) - c.target_radius
-        near_ones = [clusters[i] for i in np.flatnonzero(bound <= limit)]
-        if not near_ones:
+        cl = Clusters.of(clusters)
+        dc = cl.centroids - ref
+        bound = np.hypot(dc[:, 0], dc[:, 1]) - cl.extents - c.target_radius
+        close = bound <= limit
+        near_ones = np.flatnonzero(close)  # their indices in `cl`
+        if not len(near_ones):
             return none
-        arcs = _Arcs.of([k.points for k in near_ones])
+        xy = cl.points[np.repeat(close, cl.counts)]
+        counts = cl.counts[near_ones]
+        owner = np.repeat(np.arange(len(counts)), counts)
+        arcs = _Arcs(xy[:, 0] + 1j * xy[:, 1], np.cumsum(counts) - counts, counts, owner)
         near = (
             np.minimum.reduceat(np.abs(arcs.points - complex(ref[0], ref[1])), arcs.starts) - c.target_radius
         )
-        widths = np.array([k.width for k in near_ones])
+        widths = cl.widths[near_ones]
         sized = (arcs.counts >= c.min_points) & (widths >= c.min_width) & (widths <= c.max_width)
         # The circle fits of the size-fitting clusters all at once (their arcs concatenated: a fixed number
         # of numpy calls per scan instead of per cluster); the order of the clusters is kept for
@@ -400,7 +422,7 @@ class TargetTracker:
                 shaped = dict(zip(fits.tolist(), good.tolist(), strict=True))
         if pred is not None:
             for i in np.flatnonzero(~fitted & (near <= reach)):
-                pts = near_ones[i].points
+                pts = xy[arcs.starts[i] : arcs.starts[i] + arcs.counts[i]]
                 centre, _ = robust_circle(pts, c.target_radius, pred, 3.0 * c.measurement_std)
                 arc = pts[np.abs(np.hypot(*(pts - centre).T) - c.target_radius) <= 3.0 * c.measurement_std]
                 if len(arc) < max(3, c.min_points):
@@ -436,7 +458,7 @@ class TargetTracker:
         across = np.abs(rel @ np.array([-u[1], u[0]]))
         return (along < dist - 2.0 * self.cfg.target_radius) & (across < 2.0 * self.cfg.target_radius)
 
-    def step(self, clusters: list[Cluster], sensor: np.ndarray, stamp: float) -> TargetEstimate | None:
+    def step(self, clusters: Sequence[Cluster], sensor: np.ndarray, stamp: float) -> TargetEstimate | None:
         """One scan: clusters and the lidar position, both in the odom frame, at the scan's stamp."""
         sensor = np.asarray(sensor, dtype=np.float64)
         previous, self._scan_t = self._scan_t, stamp
