@@ -135,7 +135,7 @@ def test_zenoh_link_cut_robot_declared_lost_within_the_lease_and_rejoins(tmp_pat
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=False,
-    reason="measured, 6 runs (4 pass): plans flow, no robot stops, no robot takes another body during the "
+    reason="measured, 7 runs (5 pass): plans flow, no robot stops, no robot takes another body during the "
     "occlusion (plans LOST to its end), but one run ended 0.51 m off (bound 0.5, fleet frame, odometry "
     "included) and in one the plan was TRACKING only 3.9 s after it (one robot TRACKING at 0.8 s) "
     "(docs/faults.md)",
