@@ -121,19 +121,18 @@ def _gauss_newton_step(jac: np.ndarray, res: np.ndarray) -> np.ndarray:
     return np.array([d * g0 - b * g1, a * g1 - b * g0]) / det
 
 
-def _gauss_newton_steps(jac: np.ndarray, res: np.ndarray, starts: np.ndarray) -> np.ndarray:
+def _gauss_newton_steps(
+    jac: np.ndarray, res: np.ndarray, starts: np.ndarray, norms: list[float] | None = None
+) -> np.ndarray:
     """`_gauss_newton_step` for many fits at once, each Jacobian row (jx, jy) as the complex jx + i jy: the
     rows of fit k are starts[k]:starts[k + 1] (the last one runs to the end). Returns the complex steps
     (fits,). With sum j^2 = (a - d) + 2ib, sum |j|^2 = a + d and sum j res = g0 + i g1, three sums per fit
     give J^T J = [[a, b], [b, d]] and J^T res; the 2 x 2 solves are a few scalars each, cheaper in Python
-    than as numpy calls for a handful of fits."""
+    than as numpy calls for a handful of fits. `norms`: sum |j|^2 per fit where it is known (unit rows)."""
     add = np.add.reduceat
-    sums = zip(
-        add(jac * jac, starts).tolist(),
-        add(jac.real**2 + jac.imag**2, starts).tolist(),
-        add(jac * res, starts).tolist(),
-        strict=True,
-    )
+    if norms is None:
+        norms = add(jac.real**2 + jac.imag**2, starts).tolist()
+    sums = zip(add(jac * jac, starts).tolist(), norms, add(jac * res, starts).tolist(), strict=True)
     out = []
     for s2, p, g in sums:
         a, d, b = 0.5 * (p + s2.real) + 1e-6, 0.5 * (p - s2.real) + 1e-6, 0.5 * s2.imag
@@ -194,9 +193,10 @@ def circle_centers(arcs: _Arcs, radius: float, sensor: np.ndarray, iterations: i
     ray = centroid - complex(sensor[0], sensor[1])
     start = centroid + (math.pi / 4.0) * radius * ray / np.maximum(np.abs(ray), 1e-9)
     c = start
+    counts = arcs.counts.astype(np.float64).tolist()  # the Jacobian's rows are unit vectors
     for _ in range(iterations):
         d, dist = arcs.offsets(c)
-        c = c - _gauss_newton_steps(-d / dist, dist - radius, arcs.starts)
+        c = c - _gauss_newton_steps(-d / dist, dist - radius, arcs.starts, counts)
     # a fit that wandered off (nearly straight arc, outliers) falls back to the start value
     good = (np.abs(c - centroid) <= 2.0 * radius) & (arcs.counts >= 3)
     return _real(np.where(good, c, start))
