@@ -15,7 +15,10 @@ target, and competes with it on equal terms, so a pedestrian who walks on beside
 own identity instead of taking the target's; an object first seen while the target was hidden may be the
 target coming back, and only gets what the target's gate leaves.
 
-Re-acquiring a hidden target (the track coasting: the last scan did not see it). Over seconds of coasting the
+Re-acquiring a hidden target (the track coasting: the last scan did not see it, and it has been unseen for
+more than `coast_after`, 0.5 s; a passer-by crossing the line of sight for a moment is re-acquired as a
+visible track is: with the rules below from the first missed scan, the crowd's following score fell from
+92.5 % to 88.0 %, below fixed positions, `follow-sim eval --table overall`). Over seconds of coasting the
 covariance grows until the chi-square gate is "anything within max_jump", and a robot of the formation or a
 passer-by in it was taken for the target (issue 9: 4 of 5 SIL runs). So a coasting track:
 - gates at `coast_jump` (0.8 m) from its prediction, not max_jump: after 5 s hidden the constant-velocity
@@ -87,6 +90,14 @@ class TrackerConfig:
         "m",
         lo=0.001,
         hi=2.0,
+    )
+    coast_after: float = param(
+        0.5,
+        "the coasting rules below apply once the target has been unseen this long (a moment's occlusion by a "
+        "passer-by re-acquires as a visible track does)",
+        "s",
+        lo=0.0,
+        hi=10.0,
     )
     coast_jump: float = param(
         0.8,
@@ -462,7 +473,10 @@ class TargetTracker:
         """One scan: clusters and the lidar position, both in the odom frame, at the scan's stamp."""
         sensor = np.asarray(sensor, dtype=np.float64)
         previous, self._scan_t = self._scan_t, stamp
-        coasting = self.kf is not None and self.last_seen < previous  # the last scan did not see the target
+        # coasting: the last scan did not see the target, and it has been unseen for longer than
+        # coast_after (a pedestrian crossing the line of sight for a moment is not worth the strict rules)
+        unseen = stamp - self.last_seen
+        coasting = self.kf is not None and self.last_seen < previous and unseen > self.cfg.coast_after
         cands, shaped = self._candidates(clusters, sensor, strict=coasting or self.kf is None)
         self.last_distance2 = None
         if self.kf is None:
