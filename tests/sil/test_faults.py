@@ -133,14 +133,9 @@ def test_zenoh_link_cut_robot_declared_lost_within_the_lease_and_rejoins(tmp_pat
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=False,
-    reason="measured, 7 runs (5 pass): plans flow, no robot stops, no robot takes another body during the "
-    "occlusion (plans LOST to its end), but one run ended 0.51 m off (bound 0.5, fleet frame, odometry "
-    "included) and in one the plan was TRACKING only 3.9 s after it (one robot TRACKING at 0.8 s) "
-    "(docs/faults.md)",
-)
 def test_target_occluded_the_fleet_searches_around_its_estimate_and_reacquires(tmp_path):
+    """Measured at fad38fd: 8 of 8 runs pass (re-acquired 0.24-0.94 s after the occlusion, ended 0.08-0.37 m
+    off the target); before the tracker's coasting rules, 1 of 5 (docs/faults.md)."""
     def reacquired(sil) -> bool:
         ends = [a.cleared for a in sil.fault_clock.applied if a.fault.kind == "target-occlude"]
         return bool(ends) and ends[0] is not None and sil.tap.first_plan(
