@@ -216,13 +216,12 @@ class OnboardCore:
         if not len(self.history):
             return None
         n = len(scan.ranges)
-        poses = (
-            self.history.at(scan.stamp + scan.time_increment * np.arange(n))
-            if scan.time_increment > 0
-            else self.history.at(scan.stamp)
-        )
-        beams = base_to_odom(base, poses)
         robot = self.history.at(scan.stamp)
+        if scan.time_increment > 0:
+            poses = self.history.at(scan.stamp + scan.time_increment * np.arange(n))  # one per beam
+        else:
+            poses = robot
+        beams = base_to_odom(base, poses)
         self.scan_speeds = self.scan_motion.update(self.scan_points, beams[valid], robot[:2], scan.stamp)
         self.maps.add(beams)
         step = max(1, n // self.cfg.report_points) if self.cfg.report_points else 0

@@ -10,7 +10,6 @@ base_link frame every cycle: one exact rigid transform per point, no resampling 
 from __future__ import annotations
 
 import functools
-import math
 from collections import deque
 
 import numpy as np
@@ -48,12 +47,7 @@ def beams_in_base(scan: LaserScan, mount: Pose2D) -> np.ndarray:
     ok = beam_mask(scan)
     cos_a, sin_a = beam_directions(float(scan.angle_min), float(scan.angle_increment), ok.size)
     r = np.where(ok, np.asarray(scan.ranges, dtype=np.float64), np.nan)
-    x, y = r * cos_a, r * sin_a
-    c, s = math.cos(mount.theta), math.sin(mount.theta)
-    out = np.empty((ok.size, 2))
-    out[:, 0] = mount.x + c * x - s * y  # mount.apply's arithmetic, without stacking and copying the input
-    out[:, 1] = mount.y + s * x + c * y
-    return out
+    return mount.apply(np.stack([r * cos_a, r * sin_a], axis=-1))
 
 
 def scan_to_points(scan: LaserScan, mount: Pose2D) -> np.ndarray:
@@ -98,13 +92,18 @@ def rasterize(points: np.ndarray, spec: ObservationSpec) -> np.ndarray:
     return (counts > 0).astype(np.float32).reshape(*batch, spec.grid_h, spec.grid_w)
 
 
-def to_body(points_odom: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """(..., N, 2) odom-frame points -> the body frame of `pose` (..., 3) (x, y, theta in odom)."""
+def body_axes(points_odom: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`to_body` as its x and y arrays (..., N), for callers that use the axes apart (no stacking)."""
     p = np.asarray(pose, dtype=np.float64)
     c, s = np.cos(p[..., 2])[..., None], np.sin(p[..., 2])[..., None]
     dx = points_odom[..., 0] - p[..., 0, None]
     dy = points_odom[..., 1] - p[..., 1, None]
-    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def to_body(points_odom: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """(..., N, 2) odom-frame points -> the body frame of `pose` (..., 3) (x, y, theta in odom)."""
+    return np.stack(body_axes(points_odom, pose), axis=-1)
 
 
 def stack_grids(points_odom: np.ndarray, pose: np.ndarray, spec: ObservationSpec) -> np.ndarray:
@@ -144,12 +143,9 @@ class MapStack:
                 offset = np.repeat(np.arange(spec.frames) * spec.grid_h, [len(f) for f in frames])
                 self._stacked = np.concatenate(frames), offset
             pts, offset = self._stacked
-            # to_body's arithmetic, per axis
-            x, y, theta = (float(v) for v in pose)
-            c, s = math.cos(theta), math.sin(theta)
-            dx, dy = pts[:, 0] - x, pts[:, 1] - y
-            i = np.floor((c * dx + s * dy - spec.x_min) / spec.resolution)
-            j = np.floor((-s * dx + c * dy - spec.y_min) / spec.resolution)
+            bx, by = body_axes(pts, pose)
+            i = np.floor((bx - spec.x_min) / spec.resolution)
+            j = np.floor((by - spec.y_min) / spec.resolution)
             inside = (i >= 0) & (i < spec.grid_h) & (j >= 0) & (j < spec.grid_w)
             cell = (offset[inside] + i[inside].astype(np.int64)) * spec.grid_w
             grid[cell + j[inside].astype(np.int64)] = 1.0

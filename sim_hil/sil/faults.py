@@ -32,6 +32,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from msgs.messages import TargetStatus
+
 if TYPE_CHECKING:
     from sim_hil.sil.run import SilRun
 
@@ -285,8 +287,6 @@ def _occlusion_figures(sil: SilRun, inj: Injected) -> dict[str, Any]:
     longest stretch without a plan, each robot's modes and its stops on stale data (a stale target among
     them). After it: how long until the first plan, and each robot's first report, whose target is TRACKING
     again, and how far the last plan's target lies from the true target at the end of the run."""
-    from msgs.messages import TargetStatus
-
     end = inj.cleared if inj.cleared is not None else time.monotonic()
     during = [(a, p) for a, p in sil.tap.plans_since(inj.t) if a < end]
     changes: list[list] = []
@@ -319,7 +319,5 @@ def _occlusion_figures(sil: SilRun, inj: Injected) -> dict[str, Any]:
 
 def _reacquired(sil: SilRun, robot_id: str, t: float | None) -> float | None:
     """Seconds from t to the robot's first report whose target turned TRACKING (None: never, or no t)."""
-    from msgs.messages import TargetStatus
-
     a = None if t is None else sil.tap.first_target_status(robot_id, t, TargetStatus.TRACKING)
     return _rounded(None if a is None else a - t)
