@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from msgs.geometry import Pose2D
 from msgs.messages import TargetStatus
 
 if TYPE_CHECKING:
@@ -286,7 +287,10 @@ def _occlusion_figures(sil: SilRun, inj: Injected) -> dict[str, Any]:
     """While the target is hidden: the plans' target status as it changed (s after the occlusion began), the
     longest stretch without a plan, each robot's modes and its stops on stale data (a stale target among
     them). After it: how long until the first plan, and each robot's first report, whose target is TRACKING
-    again, and how far the last plan's target lies from the true target at the end of the run."""
+    again; how far the last plan's target lies from where the true target was at the plan's stamp (the
+    world runs on while the plan travels and the run stops: on a loaded machine the target walks a metre
+    in that time), the robots' odometry drift included; and per robot, the error of its last estimate
+    relative to itself, which leaves the drift out."""
     end = inj.cleared if inj.cleared is not None else time.monotonic()
     during = [(a, p) for a, p in sil.tap.plans_since(inj.t) if a < end]
     changes: list[list] = []
@@ -299,8 +303,9 @@ def _occlusion_figures(sil: SilRun, inj: Injected) -> dict[str, Any]:
     )
     robots = sil.alive_ids(inj.t)
     stale = sil.tap.stale_stops_between(inj.t, end)
-    latest = sil.tap.latest_plan()
-    truth = sil.world.target_pose[:2]
+    # the last plan stamped while the world ran (the coordinator plans on while the run stops)
+    latest, truth = next(((p, t) for _, p in reversed(sil.tap.plans_since(inj.t))
+                          if (t := sil.runner.truth_at(p.stamp)) is not None), (None, None))
     return {
         "plans_during": len(during),
         "max_plan_gap_s": _rounded(float(np.diff(arrivals).max())),
@@ -311,10 +316,34 @@ def _occlusion_figures(sil: SilRun, inj: Injected) -> dict[str, Any]:
         "stale_stops_during": {rid: sorted({r for _, i, r in stale if i == rid}) for rid in robots},
         "reacquire_plan_s": _rounded(None if back is None else back[0] - inj.cleared),
         "reacquire_report_s": {rid: _reacquired(sil, rid, inj.cleared) for rid in robots},
-        "end_target_error_m": None if latest is None else round(
-            float(np.hypot(latest.target.x - truth[0], latest.target.y - truth[1])), 3
+        "end_target_error_m": None if truth is None else round(
+            float(np.hypot(latest.target.x - truth[0][0], latest.target.y - truth[0][1])), 3
         ),
+        "end_relative_error_m": {rid: _relative_error(sil, rid, inj.cleared) for rid in robots},
     }
+
+
+def _relative_error(sil: SilRun, robot_id: str, since: float | None) -> float | None:
+    """How far the robot's last TRACKING estimate (stamped after monotonic `since`, while the world ran) puts
+    the target from where it truly was, seen from the robot: the estimate's offset from the robot's own
+    reported pose, in its reported heading, against the true offset in the true heading. Its odometry's
+    drift cancels; a pedestrian taken for the target does not. None: no such report."""
+    if since is None:
+        return None
+    i = sil.ids.index(robot_id)
+    since_unix = time.time() - (time.monotonic() - since)
+    for rep in reversed(sil.tap.recent_reports(robot_id)):
+        truth = sil.runner.truth_at(rep.stamp)
+        if rep.stamp < since_unix:
+            break
+        if truth is None or rep.target is None or rep.target.status is not TargetStatus.TRACKING:
+            continue
+        (tx, ty), robots = truth
+        said = Pose2D(rep.pose.x, rep.pose.y, rep.pose.theta).inverse().apply(
+            np.array([rep.target.x, rep.target.y]))[0]
+        true = Pose2D(*robots[i]).inverse().apply(np.array([tx, ty]))[0]
+        return round(float(np.hypot(*(said - true))), 3)
+    return None
 
 
 def _reacquired(sil: SilRun, robot_id: str, t: float | None) -> float | None:

@@ -23,6 +23,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -113,6 +114,9 @@ class ReportChange:
     faults: tuple[str, ...]
 
 
+RECENT = 100  # reports kept per robot by the wiretap (10 s at 10 Hz)
+
+
 def _target_status(report: RobotReport) -> TargetStatus:
     return TargetStatus.NONE if report.target is None else report.target.status
 
@@ -125,6 +129,7 @@ class Wiretap:
     def __init__(self, session) -> None:
         self._lock = threading.Lock()
         self.reports: dict[str, RobotReport] = {}
+        self.recent: dict[str, deque[RobotReport]] = {}  # per robot: its last RECENT reports, oldest first
         self.changes: list[ReportChange] = []
         self.plans: list[tuple[float, FormationPlan]] = []  # (monotonic arrival, plan)
         self.path_m: dict[str, float] = {}  # per robot: length of the path its reported poses trace
@@ -152,6 +157,7 @@ class Wiretap:
             if report.safety_reason.startswith("stale:"):
                 self.stale_stops.append((now, report.robot_id, report.safety_reason))
             self.reports[report.robot_id] = report
+            self.recent.setdefault(report.robot_id, deque(maxlen=RECENT)).append(report)
 
     def _on_plan(self, _key: str, plan: FormationPlan) -> None:
         with self._lock:
@@ -214,6 +220,11 @@ class Wiretap:
     def report(self, robot_id: str) -> RobotReport | None:
         with self._lock:
             return self.reports.get(robot_id)
+
+    def recent_reports(self, robot_id: str) -> list[RobotReport]:
+        """The robot's last RECENT reports, oldest first."""
+        with self._lock:
+            return list(self.recent.get(robot_id, ()))
 
     def close(self) -> None:
         for sub in self._subs:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -25,6 +26,8 @@ from sim_hil.world.raycast import scan_batch
 from sim_hil.world.recording import Recorder
 
 log = logging.getLogger(__name__)
+
+TRAIL_S = 60.0  # s of true poses kept for truth_at
 
 
 @dataclass(frozen=True, slots=True)
@@ -60,6 +63,9 @@ class WorldRunner:
         # while it is hidden)
         self.target_sight: list[tuple[float, float, bool]] = []
         self._touching: set[tuple[int, str]] = set()
+        # (UNIX time, target x, y, then every robot's x, y, theta) after each step, the last TRAIL_S of them:
+        # the truth a message stamped by the robots' and the coordinator's clocks (UNIX) is judged against
+        self.trail: deque[np.ndarray] = deque(maxlen=round(TRAIL_S / world.dt))
         self.target_hidden = False  # set by hide_target; read by the world thread under the lock
         self._stop = threading.Event()
         self._recording = threading.Event()
@@ -102,8 +108,20 @@ class WorldRunner:
                 self.contact_steps += bool(info.kinds.any())
                 self._log_contacts(info.collision_kinds, before, commands)
                 self._log_sight()
+            w = self.world
+            self.trail.append(np.concatenate(([time.time()], w.target_pose[:2], w.robot_poses.ravel())))
             self._publish_sensors()
         self.steps += 1
+
+    def truth_at(self, unix_t: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """(target x, y; robots (R, 3)) as they truly were after the step nearest UNIX time unix_t (10 Hz: at
+        1 m/s, 5 cm off at most); None where unix_t lies outside the kept trail."""
+        with self.lock:
+            trail = np.array(self.trail).reshape(len(self.trail), -1)
+        if not len(trail) or not trail[0, 0] <= unix_t <= trail[-1, 0]:
+            return None
+        row = trail[int(np.argmin(np.abs(trail[:, 0] - unix_t)))]
+        return row[1:3], row[3:].reshape(-1, 3)
 
     def _bodies(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         w = self.world

@@ -29,6 +29,7 @@ OCCLUSION = 5.0  # s: issue 9, the target behind a wall
 # (10 Hz) and the coordinator's next plan (5 Hz): 0.4 s; 2 s leaves a loaded CI machine's late cycles and a
 # robot a few cycles to turn its lidar's view back onto the target.
 REACQUIRE_BOUND = 2.0
+SETTLE_S = 1.0  # s of tracking after the re-acquisition before the end error is judged
 
 
 def run_with_faults(tmp_path, robots: int, duration: float, faults: list[str], until=None, **kw) -> dict:
@@ -137,10 +138,13 @@ def test_target_occluded_the_fleet_searches_around_its_estimate_and_reacquires(t
     """Measured at fad38fd: 8 of 8 runs pass (re-acquired 0.24-0.94 s after the occlusion, ended 0.08-0.37 m
     off the target); before the tracker's coasting rules, 1 of 5 (docs/faults.md)."""
     def reacquired(sil) -> bool:
+        """The first TRACKING plan after the occlusion came a second ago: the track has settled on the body
+        it took (the end error is judged then, against the truth at the last plan's stamp)."""
         ends = [a.cleared for a in sil.fault_clock.applied if a.fault.kind == "target-occlude"]
-        return bool(ends) and ends[0] is not None and sil.tap.first_plan(
+        back = bool(ends) and ends[0] is not None and sil.tap.first_plan(
             ends[0], lambda p: p.target.status is TargetStatus.TRACKING
-        ) is not None
+        )
+        return bool(back) and time.monotonic() - back[0] >= SETTLE_S
 
     result = run_with_faults(tmp_path, 3, 3.0 + OCCLUSION + 1.0, [f"target-occlude@3:{OCCLUSION:g}"],
                              until=reacquired)
@@ -156,7 +160,11 @@ def test_target_occluded_the_fleet_searches_around_its_estimate_and_reacquires(t
         assert set(modes) <= {"FOLLOW_PLAN", "STOPPED"}, (rid, modes)  # never IDLE or on the local fallback
         assert not row["stale_stops_during"][rid], (rid, row["stale_stops_during"])
     assert row["reacquire_plan_s"] is not None and row["reacquire_plan_s"] <= REACQUIRE_BOUND, row
-    assert row["end_target_error_m"] <= 0.5, row  # the target found again, not a pedestrian near it
+    # the target found again, not a pedestrian near it: each robot that tracks it puts it where it truly is,
+    # seen from the robot (the plan's fleet-frame error, printed, adds the robots' odometry drift: 0.67 m for
+    # one robot in one 11 s run)
+    relative = {rid: e for rid, e in row["end_relative_error_m"].items() if e is not None}
+    assert relative and max(relative.values()) <= 0.5, row
     assert result["clean_exit"], result["processes"]
 
 
