@@ -172,7 +172,11 @@ class FleetCore:
                 continue
             d = np.hypot(*(xy - r.target.position).T)
             d[i] = np.inf
-            out.append(None if (d < reach).any() else r.target)
+            inside = (d < reach).any()
+            if inside and r.target.status is TargetStatus.TRACKING:
+                log.info("event=restart_refused robot=%s x=%.2f y=%.2f inside=%s", r.robot_id, r.target.x,
+                         r.target.y, fresh[int(np.argmin(d))].robot_id)
+            out.append(None if inside else r.target)
         return out
 
     def _fresh(self, reports: Sequence[RobotReport], now: float) -> list[RobotReport]:
