@@ -60,7 +60,7 @@ class TargetFusion:
 
     def step(self, estimates: Sequence[TargetEstimate], now: float) -> TargetEstimate | None:
         z, R = _measurements(estimates, now, self.cfg)
-        if self.kf is not None and self._status(now) is TargetStatus.LOST and len(z):
+        if self.lost(now) and len(z):
             self.kf = None
         if self.kf is None:
             if not len(z):

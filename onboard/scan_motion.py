@@ -15,6 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 
+# s: the previous scan's returns are kept out to where something at max_speed could come from within reach
+# in this long (two periods of a 10 Hz lidar)
+MAX_SCAN_GAP = 0.2
+
 
 class ScanMotion:
     def __init__(self, reach: float = 1.5, noise: float = 0.02, max_speed: float = 3.0) -> None:
@@ -36,7 +40,7 @@ class ScanMotion:
         bx, by = base[:, 0], base[:, 1]  # plain products: einsum's set-up costs more than these few points
         near = bx * bx + by * by <= self.reach * self.reach
         prev, prev_stamp = self._prev, self._prev_stamp
-        reach_prev = self.reach + self.max_speed * 0.2
+        reach_prev = self.reach + self.max_speed * MAX_SCAN_GAP
         rx, ry = robot_xy[0], robot_xy[1]
         dx, dy = odom[:, 0] - rx, odom[:, 1] - ry
         self._prev = odom[dx * dx + dy * dy <= reach_prev * reach_prev]

@@ -419,14 +419,14 @@ class TargetTracker:
             rms = fit_rmss(sub, centres, c.target_radius)
             ok = rms <= c.max_fit_rms
             fitted[fits[ok]] = True
-            # enough of the arc to measure its radius: an object of another size is not the target
-            check = ok & (sub.counts >= 6) if not strict else ok
-            radius_ok = ~check
+            # 6 returns or more measure the radius well enough to reject an object of another size; the
+            # strict check measures it on every fit
+            measured = ok if strict else ok & (sub.counts >= 6)
             radius_fits = np.zeros(len(fits), dtype=bool)
-            if check.any():
-                radius = free_radii(sub.subset(check), centres[check])
-                radius_fits[check] = np.abs(radius - c.target_radius) <= c.radius_tolerance
-                radius_ok[check] = radius_fits[check] | (strict & (sub.counts[check] < 6))
+            if measured.any():
+                radius = free_radii(sub.subset(measured), centres[measured])
+                radius_fits[measured] = np.abs(radius - c.target_radius) <= c.radius_tolerance
+            radius_ok = radius_fits | ~(ok & (sub.counts >= 6))
             found = dict(zip(fits[ok & radius_ok].tolist(), centres[ok & radius_ok], strict=True))
             if strict:
                 good = radius_fits & (rms <= c.coast_fit_rms)
@@ -441,11 +441,11 @@ class TargetTracker:
                 rms = fit_rms(arc, centre, c.target_radius)
                 if rms > c.max_fit_rms:
                     continue
-                radius_fits = len(arc) >= 6 or strict
-                if radius_fits:
-                    radius_fits = abs(free_radius(arc, centre) - c.target_radius) <= c.radius_tolerance
-                    if len(arc) >= 6 and not radius_fits:
-                        continue
+                radius_fits = (len(arc) >= 6 or strict) and (
+                    abs(free_radius(arc, centre) - c.target_radius) <= c.radius_tolerance
+                )
+                if len(arc) >= 6 and not radius_fits:
+                    continue
                 found[int(i)] = centre
                 shaped[int(i)] = strict and radius_fits and rms <= c.coast_fit_rms
         order = sorted(found)

@@ -333,15 +333,16 @@ def _relative_error(sil: SilRun, robot_id: str, since: float | None) -> float | 
     i = sil.ids.index(robot_id)
     since_unix = time.time() - (time.monotonic() - since)
     for rep in reversed(sil.tap.recent_reports(robot_id)):
-        truth = sil.runner.truth_at(rep.stamp)
         if rep.stamp < since_unix:
             break
-        if truth is None or rep.target is None or rep.target.status is not TargetStatus.TRACKING:
+        if rep.target is None or rep.target.status is not TargetStatus.TRACKING:
             continue
-        (tx, ty), robots = truth
-        said = Pose2D(rep.pose.x, rep.pose.y, rep.pose.theta).inverse().apply(
-            np.array([rep.target.x, rep.target.y]))[0]
-        true = Pose2D(*robots[i]).inverse().apply(np.array([tx, ty]))[0]
+        truth = sil.runner.truth_at(rep.stamp)
+        if truth is None:
+            continue
+        target, robots = truth
+        said = rep.pose.inverse().apply(rep.target.position)[0]
+        true = Pose2D(*robots[i]).inverse().apply(target)[0]
         return round(float(np.hypot(*(said - true))), 3)
     return None
 

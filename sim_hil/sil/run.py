@@ -128,7 +128,6 @@ class Wiretap:
 
     def __init__(self, session) -> None:
         self._lock = threading.Lock()
-        self.reports: dict[str, RobotReport] = {}
         self.recent: dict[str, deque[RobotReport]] = {}  # per robot: its last RECENT reports, oldest first
         self.changes: list[ReportChange] = []
         self.plans: list[tuple[float, FormationPlan]] = []  # (monotonic arrival, plan)
@@ -143,7 +142,8 @@ class Wiretap:
     def _on_report(self, _key: str, report: RobotReport) -> None:
         now = time.monotonic()
         with self._lock:
-            last = self.reports.get(report.robot_id)
+            recent = self.recent.setdefault(report.robot_id, deque(maxlen=RECENT))
+            last = recent[-1] if recent else None
             if last is not None:
                 step = math.hypot(report.pose.x - last.pose.x, report.pose.y - last.pose.y)
                 self.path_m[report.robot_id] = self.path_m.get(report.robot_id, 0.0) + step
@@ -156,8 +156,7 @@ class Wiretap:
                 self.target_changes.append((now, report.robot_id, status))
             if report.safety_reason.startswith("stale:"):
                 self.stale_stops.append((now, report.robot_id, report.safety_reason))
-            self.reports[report.robot_id] = report
-            self.recent.setdefault(report.robot_id, deque(maxlen=RECENT)).append(report)
+            recent.append(report)
 
     def _on_plan(self, _key: str, plan: FormationPlan) -> None:
         with self._lock:
@@ -219,7 +218,8 @@ class Wiretap:
 
     def report(self, robot_id: str) -> RobotReport | None:
         with self._lock:
-            return self.reports.get(robot_id)
+            recent = self.recent.get(robot_id)
+            return recent[-1] if recent else None
 
     def recent_reports(self, robot_id: str) -> list[RobotReport]:
         """The robot's last RECENT reports, oldest first."""
