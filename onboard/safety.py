@@ -99,8 +99,11 @@ def stoppable_speed(distance, reaction_time: float, decel: float, closing=0.0):
     Works on floats and arrays."""
     u = np.asarray(closing, dtype=np.float64)
     b = reaction_time + u / decel
-    c = u * reaction_time - np.asarray(distance, dtype=np.float64)
-    v = np.where(c < 0.0, decel * (np.sqrt(b * b - 2.0 * np.minimum(c, 0.0) / decel) - b), 0.0)
+    c = np.minimum(u * reaction_time - np.asarray(distance, dtype=np.float64), 0.0)
+    # the positive root of v^2 / (2 a) + b v + c = 0, as -2c / (sqrt(b^2 - 2c/a) + b): the textbook
+    # a (sqrt(b^2 - 2c/a) - b) cancels to 0 when c is tiny beside b (a gap just wider than u T)
+    with np.errstate(invalid="ignore", divide="ignore"):  # c = 0 and b = 0: 0 / 0, masked below
+        v = np.where(c < 0.0, -2.0 * c / (np.sqrt(b * b - 2.0 * c / decel) + b), 0.0)
     return float(v) if v.ndim == 0 else v
 
 
