@@ -55,6 +55,11 @@ class FleetConfig:
     search_timeout: float = param(
         10.0, "plans go on around the predicted target (a search, target status LOST) until no robot has "
         "seen it for this long; then no plan (at most fusion.lost_timeout: no search)", "s", lo=0.0, hi=120.0)
+    restart_min_gap: float = param(
+        0.45, "a LOST track is not restarted on an estimate closer than this to another robot's reported "
+        "position: a robot's body and a person's are at least 0.2 + 0.25 m apart, centre to centre, and a "
+        "lock on a robot's arc lies 0.3-0.4 m from its reported pose (fit offset, odometry drift)", "m",
+        lo=0.0, hi=5.0)
     fusion: FusionConfig = param(FusionConfig(), "target fusion")
     map: TargetMapConfig = param(TargetMapConfig(), "target-centred obstacle map")
     field: FieldConfig = param(FieldConfig(), "potential field and admissible goals")
@@ -158,13 +163,13 @@ class FleetCore:
         return True
 
     def _off_robots(self, fresh: list[RobotReport]) -> list[TargetEstimate | None]:
-        """The robots' estimates, less those inside another robot's body (centres closer than robot_radius +
-        target_radius / 2: the bodies cannot overlap, half the target's radius allows for pose errors). Used
-        to restart a LOST track only: the restart takes any TRACKING estimate ungated, and a robot whose own
-        track coasted long unseen takes the nearest target-sized body in its gate, in a search often a robot
-        of the formation (seen in the fast fleet)."""
+        """The robots' estimates, less those closer than restart_min_gap to another robot's reported position.
+        Used to restart a LOST track only: the restart takes any TRACKING estimate ungated, and a robot whose
+        own track coasted long unseen takes the nearest target-sized body in its gate, in a search often a
+        robot of the formation (seen in the fast fleet; in the SIL, 2026-12-16, one such lock lay 0.27 m from
+        the robot's true centre, and the robots' drift adds to that)."""
         xy = np.array([[r.pose.x, r.pose.y] for r in fresh])
-        reach = self.cfg.field.robot_radius + 0.5 * self.cfg.field.target_radius
+        reach = self.cfg.restart_min_gap
         out = []
         for i, r in enumerate(fresh):
             if r.target is None:

@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from msgs.geometry import Pose2D
-from msgs.messages import TargetStatus
+from msgs.messages import FormationPlan, TargetStatus
 
 if TYPE_CHECKING:
     from sim_hil.sil.run import SilRun
@@ -320,7 +320,33 @@ def _occlusion_figures(sil: SilRun, inj: Injected) -> dict[str, Any]:
             float(np.hypot(latest.target.x - truth[0][0], latest.target.y - truth[0][1])), 3
         ),
         "end_relative_error_m": {rid: _relative_error(sil, rid, inj.cleared) for rid in robots},
+        "end_plan_error_seen_from_m": _plan_errors_seen_from(sil, latest, robots),
     }
+
+
+def _plan_errors_seen_from(sil: SilRun, plan: FormationPlan | None, robots: list[str]) -> dict[str, float]:
+    """Per robot: how far the plan's target lies from the true target when both are seen from that robot (the
+    plan's target in the frame of the robot's report nearest the plan's stamp, against the true target in
+    the robot's true pose at that stamp). The fleet frame is each robot's odometry, anchored at its start
+    pose, so the plan's target carries the robots' drift; seen from a robot whose drift the fused estimate
+    shares, it is the fleet's own error. A plan that follows a pedestrian is off as seen from every
+    robot."""
+    truth = None if plan is None else sil.runner.truth_at(plan.stamp)
+    if truth is None:
+        return {}
+    target, poses = truth
+    out = {}
+    for rid in robots:
+        reports = sil.tap.recent_reports(rid)
+        if not reports:
+            continue
+        rep = min(reports, key=lambda r: abs(r.stamp - plan.stamp))
+        if abs(rep.stamp - plan.stamp) > 0.2:
+            continue
+        said = rep.pose.inverse().apply(plan.target.position)[0]
+        true = Pose2D(*poses[sil.ids.index(rid)]).inverse().apply(target)[0]
+        out[rid] = round(float(np.hypot(*(said - true))), 3)
+    return out
 
 
 def _relative_error(sil: SilRun, robot_id: str, since: float | None) -> float | None:

@@ -4,6 +4,7 @@ search_timeout, then stops; a tracked target is planned for exactly as without i
 import dataclasses
 
 import numpy as np
+import pytest
 
 from fleet.core import FleetConfig, FleetCore
 from msgs.messages import TargetStatus
@@ -95,15 +96,28 @@ def test_a_tracked_or_briefly_occluded_target_is_planned_for_exactly_as_without_
                                                                       b.target.vy)
 
 
-def test_a_lost_track_is_not_restarted_on_a_robot_that_another_robot_took_for_the_target(scene):
+def _lone_estimate_after_a_search(scene, offset):
+    """A search 3 s long, then r1 alone reports TRACKING at `offset` (x, y) from r0's reported position."""
     core = FleetCore(FleetConfig(search_timeout=8.0))
     walls = scene.corridor(3.0)
     run(core, scene, walls, 0.0, 2.0, seen=True)
     run(core, scene, walls, 2.0, 5.0, seen=False)
     t = 5.0
     reports = unseen(scene.reports(t, ROBOTS, walls, walked(t)))
-    on_r0 = scene.estimate(t, ROBOTS[0][0] + 0.15, ROBOTS[0][1], 0.0, 0.0)  # r1's lock on r0's body
-    reports[1] = dataclasses.replace(reports[1], target=on_r0)
-    plan = core.step(reports, t)
+    lone = scene.estimate(t, ROBOTS[0][0] + offset[0], ROBOTS[0][1] + offset[1], 0.0, 0.0)
+    reports[1] = dataclasses.replace(reports[1], target=lone)
+    return core, core.step(reports, t), t
+
+
+# r1's lock on r0's body: the fit's offset (0.15 m), and one seen in the SIL with the robots' drift (0.4 m)
+@pytest.mark.parametrize("offset", [(0.15, 0.0), (0.0, -0.4)])
+def test_a_lost_track_is_not_restarted_on_a_robot_that_another_robot_took_for_the_target(scene, offset):
+    core, plan, t = _lone_estimate_after_a_search(scene, offset)
     assert plan.target.status is TargetStatus.LOST and core.searching
     assert np.hypot(plan.target.x - SPEED * t, plan.target.y) <= 0.1
+
+
+def test_a_lost_track_is_restarted_on_a_lone_estimate_clear_of_the_robots(scene):
+    core, plan, t = _lone_estimate_after_a_search(scene, (0.0, -0.6))  # a person beside r0, not on it
+    assert plan.target.status is TargetStatus.TRACKING and not core.searching
+    assert np.hypot(plan.target.x - ROBOTS[0][0], plan.target.y - (ROBOTS[0][1] - 0.6)) <= 0.05

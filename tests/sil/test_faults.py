@@ -135,12 +135,12 @@ def test_zenoh_link_cut_robot_declared_lost_within_the_lease_and_rejoins(tmp_pat
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=False, reason=(
-    "passed 5 of 7 runs with its final figures (2026-12-16): a passer-by of the target's shape inside a "
-    "coasting track's gate is taken for the hidden target, or the plans stay LOST for 3 s after one robot "
-    "re-acquires (docs/faults.md)"))
+    "13 of 15 runs (2026-12-16, with core.restart_min_gap): in the crowd the pedestrians have the target's "
+    "size, and a coasting track or the fleet's restart takes one of them for the hidden target "
+    "(docs/faults.md, third look)"))
 def test_target_occluded_the_fleet_searches_around_its_estimate_and_reacquires(tmp_path):
-    """At fad38fd 8 of 8 runs passed; CI then failed one on a measurement since fixed; with the final
-    figures, 5 of 7 (docs/faults.md has the two ways it fails)."""
+    """At fad38fd 8 of 8 runs passed; CI then failed one on a measurement since fixed; then 5 of 7, and 13 of
+    15 with core.restart_min_gap (docs/faults.md has the ways it fails)."""
     def reacquired(sil) -> bool:
         """The first TRACKING plan after the occlusion came a second ago: the track has settled on the body
         it took (the end error is judged then, against the truth at the last plan's stamp)."""
@@ -166,7 +166,8 @@ def test_target_occluded_the_fleet_searches_around_its_estimate_and_reacquires(t
     assert row["reacquire_plan_s"] is not None and row["reacquire_plan_s"] <= REACQUIRE_BOUND, row
     # the target found again, not a pedestrian near it: each robot that tracks it puts it where it truly is,
     # seen from the robot (the plan's fleet-frame error, printed, adds the robots' odometry drift: 0.67 m for
-    # one robot in one 11 s run)
+    # one robot in one 11 s run; so does end_plan_error_seen_from_m, printed, the plan's target seen from
+    # each robot)
     relative = {rid: e for rid, e in row["end_relative_error_m"].items() if e is not None}
     assert relative and max(relative.values()) <= 0.5, row
     assert result["clean_exit"], result["processes"]
