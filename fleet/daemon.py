@@ -30,6 +30,7 @@ from fleet.fleet_config import CoordinatorConfig
 from fleet.operator import status_snapshot
 from msgs import keys
 from msgs.messages import FleetCommand, FormationPlan, RobotReport, TargetEstimate, TargetStatus
+from msgs.parent_watch import watch_parent
 from msgs.zenoh_session import (
     RobotPresence,
     TypedPublisher,
@@ -256,6 +257,7 @@ def main(cfg: CoordinatorConfig, record: str | Path | None = None, foxglove_port
             coordinator.wake()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    watch_parent()  # under the SIL: stop if the harness dies without stopping this process
     try:
         with open_session(cfg.zenoh) as session:
             coordinator = Coordinator(cfg, session, fleet_log, notifier)

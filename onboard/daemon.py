@@ -34,6 +34,7 @@ from msgs.messages import (
     RobotReport,
     WheelState,
 )
+from msgs.parent_watch import watch_parent
 from msgs.zenoh_session import TypedPublisher, TypedSubscriber, declare_alive, open_session, serve_json
 from onboard.core import OnboardCore, StepOutput
 from onboard.drivers import make_lidar, make_motors
@@ -371,6 +372,7 @@ def run_daemon(cfg: RobotConfig) -> int:
         daemon.wake.set()
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    watch_parent()  # under the SIL: stop if the harness dies without stopping this process
     try:
         daemon.open()
         daemon.run(stop)

@@ -2,7 +2,9 @@
 
 Every child starts in a new session (its own process group), so a stop reaches whatever it spawned too.
 `stop()` sends SIGTERM to each group, waits, then SIGKILLs what is left; `close()` does that for every child
-and is called from `finally`, `atexit` and the SIGTERM/SIGINT handlers of the `follow-sim run` process.
+and is called from `finally`, `atexit` and the SIGTERM/SIGINT handlers of the `follow-sim run` process. A
+harness that dies without any of these (SIGKILL, a killed pytest) leaves no process either: every child gets
+this process's pid in the environment and stops once it is re-parented (`msgs.parent_watch`).
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ import subprocess
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from msgs.parent_watch import PARENT_PID_ENV
 
 log = logging.getLogger(__name__)
 
@@ -44,7 +48,8 @@ class Supervisor:
     def spawn(self, name: str, argv: list[str], env: dict[str, str] | None = None) -> Child:
         log_path = self.run_dir / f"{name}.log"
         out = log_path.open("ab")  # a restarted process (same name) continues its log
-        full_env = {**os.environ, **(env or {}), "PYTHONUNBUFFERED": "1"}
+        # the child stops by itself if this process dies without stopping it (msgs.parent_watch)
+        full_env = {**os.environ, **(env or {}), "PYTHONUNBUFFERED": "1", PARENT_PID_ENV: str(os.getpid())}
         full_env.pop("NOTIFY_SOCKET", None)  # the children are not this process's service
         proc = subprocess.Popen(
             argv,
