@@ -14,7 +14,8 @@ cycle reports which rule acted (`SafetyAction`). Rules, in order:
               anything ahead too close to stop short of at any speed, zeroes v
               (w stays: the round robot can turn in place away from it).
 Stops (2, 5) are immediate, not rate-limited: the acceleration limit governs every other output.
-"Path" is the arc the command drives, swept by the robot's radius plus a margin, from the latest raw scan.
+"Path" is the arc the command drives, swept by the robot's radius plus a margin, from the latest raw scan; a
+return already within that half-width on the robot's forward side lies on every path, at its forward distance.
 """
 
 from __future__ import annotations
@@ -146,6 +147,7 @@ def path_distances(points: np.ndarray, v: np.ndarray, w: np.ndarray, half_width:
     lateral_arc = np.abs(np.hypot(x, dy) - np.abs(r))
     ang = np.mod(np.where(r > 0, np.arctan2(x, -dy), np.arctan2(x, dy)), 2.0 * np.pi)
     s = np.where(straight, x, np.abs(r) * ang)
+    s = np.where(_touching(x, y, half_width), np.minimum(s, x), s)
     on = np.where(straight, (np.abs(y) <= half_width) & (x >= 0.0), lateral_arc <= half_width)
     return np.where(on, s, np.inf).min(axis=1)
 
@@ -165,7 +167,18 @@ def path_distance(points: np.ndarray, v: float, w: float, half_width: float) -> 
         dy = y - r
         on = np.abs(np.hypot(x, dy) - abs(r)) <= half_width
         s = abs(r) * np.mod(np.arctan2(x[on], -dy[on] if r > 0 else dy[on]), 2.0 * np.pi)
+        s = np.minimum(s, np.where(_touching(x[on], y[on], half_width), x[on], np.inf))
     return float(s.min()) if s.size else math.inf
+
+
+def _touching(x: np.ndarray, y: np.ndarray, half_width: float) -> np.ndarray:
+    """Points already within half_width of the robot's centre, on its forward side (x >= 0, base_link;
+    mirrored when reversing). Every path starts overlapping them, so they count at their forward distance
+    x, as on a straight path. The arc formula alone takes the angle swept about the turn's centre, which on
+    a tight turn (a radius below half_width) puts a point touching the robot's side most of a circle away:
+    in the fast fleet a (0.1 m/s, 0.71 rad/s) turn passed with a person's return at (0.01, 0.19) m, and
+    drove into them."""
+    return (x >= 0.0) & (x * x + y * y <= half_width * half_width)
 
 
 class SafetyGovernor:

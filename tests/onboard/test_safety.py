@@ -172,3 +172,22 @@ def test_scan_motion_of_the_wrong_shape_or_negative_stops():
         gov = SafetyGovernor(CFG)
         out = gov.step(0.3, 0.0, 0.0, np.array([[2.0, 0.0]]), fresh(0.0), point_speeds=speeds)
         assert (out.v, out.w, out.reason) == (0.0, 0.0, "malformed:scan_motion")
+
+
+def test_a_person_standing_against_the_side_stops_a_tight_turn_into_them():
+    """The fast fleet's one collision (crowd, seed 13): a return at (0.01, 0.19) m, measured standing still,
+    and the accelerated command (0.1 m/s, 0.71 rad/s), a turn about a centre 0.14 m to the left, inside the
+    body. The arc formula put the return most of a circle along that turn; every path starts overlapping
+    it."""
+    against = np.array([[0.01, 0.19]])
+    assert path_distance(against, 0.1, 0.71, CFG.robot_radius + CFG.lateral_margin) == 0.01
+    gov = SafetyGovernor(CFG)
+    gov.last_v, gov.last_w, gov.last_time = 0.0, 1.0, 0.0
+    out = gov.step(0.21, 0.38, 0.1, against, fresh(0.1), point_speeds=np.zeros(1))
+    assert out.action is SafetyAction.STOP and out.reason.startswith("obstacle:")
+    assert out.v == 0.0
+    # behind the centre it is not on the way: turning and driving on is left alone
+    behind = np.array([[-0.05, 0.19]])
+    gov2 = SafetyGovernor(CFG)
+    gov2.last_v, gov2.last_w, gov2.last_time = 0.2, 0.7, 0.0
+    assert gov2.step(0.2, -0.7, 0.1, behind, fresh(0.1), point_speeds=np.zeros(1)).v > 0.0
