@@ -24,17 +24,17 @@ log = logging.getLogger(__name__)
 PARENT_PID_ENV = "SOCIALFOLLOW_PARENT_PID"
 
 
-def watch_parent(period: float = 0.5) -> threading.Thread | None:
-    """If PARENT_PID_ENV names a pid, a daemon thread that sends this process SIGTERM once its parent is
-    another process. Returns the thread, or None when there is nothing to watch."""
+def watch_parent(period: float = 0.5) -> None:
+    """If PARENT_PID_ENV names a pid, start a daemon thread that sends this process SIGTERM once its parent
+    is another process."""
     value = os.environ.get(PARENT_PID_ENV, "")
     if not value:
-        return None
+        return
     try:
         parent = int(value)
     except ValueError:
         log.warning("event=parent_watch_off reason=bad_pid value=%r", value)
-        return None
+        return
 
     def loop() -> None:
         while os.getppid() == parent:
@@ -42,6 +42,4 @@ def watch_parent(period: float = 0.5) -> threading.Thread | None:
         log.warning("event=parent_gone parent_pid=%d: stopping", parent)
         os.kill(os.getpid(), signal.SIGTERM)
 
-    thread = threading.Thread(target=loop, name="parent-watch", daemon=True)
-    thread.start()
-    return thread
+    threading.Thread(target=loop, name="parent-watch", daemon=True).start()

@@ -320,20 +320,28 @@ def _occlusion_figures(sil: SilRun, inj: Injected) -> dict[str, Any]:
             float(np.hypot(latest.target.x - truth[0][0], latest.target.y - truth[0][1])), 3
         ),
         "end_relative_error_m": {rid: _relative_error(sil, rid, inj.cleared) for rid in robots},
-        "end_plan_error_seen_from_m": _plan_errors_seen_from(sil, latest, robots),
+        "end_plan_error_seen_from_m": (
+            {} if truth is None else _plan_errors_seen_from(sil, latest, truth, robots)
+        ),
     }
 
 
-def _plan_errors_seen_from(sil: SilRun, plan: FormationPlan | None, robots: list[str]) -> dict[str, float]:
-    """Per robot: how far the plan's target lies from the true target when both are seen from that robot (the
-    plan's target in the frame of the robot's report nearest the plan's stamp, against the true target in
-    the robot's true pose at that stamp). The fleet frame is each robot's odometry, anchored at its start
-    pose, so the plan's target carries the robots' drift; seen from a robot whose drift the fused estimate
-    shares, it is the fleet's own error. A plan that follows a pedestrian is off as seen from every
-    robot."""
-    truth = None if plan is None else sil.runner.truth_at(plan.stamp)
-    if truth is None:
-        return {}
+def _seen_from(reported: Pose2D, said_xy: np.ndarray, true_pose: np.ndarray, true_xy: np.ndarray) -> float:
+    """How far `said_xy` (fleet frame) lies from the truth, both seen from the robot: its offset from the
+    robot's reported pose, in the reported heading, against the true target's offset from the true pose,
+    in the true heading. The robot's odometry drift cancels."""
+    said = reported.inverse().apply(said_xy)[0]
+    true = Pose2D(*true_pose).inverse().apply(true_xy)[0]
+    return round(float(np.hypot(*(said - true))), 3)
+
+
+def _plan_errors_seen_from(sil: SilRun, plan: FormationPlan, truth: tuple[np.ndarray, np.ndarray],
+                           robots: list[str]) -> dict[str, float]:
+    """Per robot: how far the plan's target lies from the true target (`truth`, at the plan's stamp) when
+    both are seen from that robot's report nearest the plan's stamp (`_seen_from`). The fleet frame is each
+    robot's odometry, anchored at its start pose, so the plan's target carries the robots' drift; seen from a
+    robot whose drift the fused estimate shares, it is the fleet's own error. A plan that follows a
+    pedestrian is off as seen from every robot."""
     target, poses = truth
     out = {}
     for rid in robots:
@@ -341,19 +349,15 @@ def _plan_errors_seen_from(sil: SilRun, plan: FormationPlan | None, robots: list
         if not reports:
             continue
         rep = min(reports, key=lambda r: abs(r.stamp - plan.stamp))
-        if abs(rep.stamp - plan.stamp) > 0.2:
-            continue
-        said = rep.pose.inverse().apply(plan.target.position)[0]
-        true = Pose2D(*poses[sil.ids.index(rid)]).inverse().apply(target)[0]
-        out[rid] = round(float(np.hypot(*(said - true))), 3)
+        if abs(rep.stamp - plan.stamp) <= 0.2:
+            out[rid] = _seen_from(rep.pose, plan.target.position, poses[sil.ids.index(rid)], target)
     return out
 
 
 def _relative_error(sil: SilRun, robot_id: str, since: float | None) -> float | None:
     """How far the robot's last TRACKING estimate (stamped after monotonic `since`, while the world ran) puts
-    the target from where it truly was, seen from the robot: the estimate's offset from the robot's own
-    reported pose, in its reported heading, against the true offset in the true heading. Its odometry's
-    drift cancels; a pedestrian taken for the target does not. None: no such report."""
+    the target from where it truly was, seen from the robot (`_seen_from`). Its odometry's drift cancels; a
+    pedestrian taken for the target does not. None: no such report."""
     if since is None:
         return None
     i = sil.ids.index(robot_id)
@@ -367,9 +371,7 @@ def _relative_error(sil: SilRun, robot_id: str, since: float | None) -> float | 
         if truth is None:
             continue
         target, robots = truth
-        said = rep.pose.inverse().apply(rep.target.position)[0]
-        true = Pose2D(*robots[i]).inverse().apply(target)[0]
-        return round(float(np.hypot(*(said - true))), 3)
+        return _seen_from(rep.pose, rep.target.position, robots[i], target)
     return None
 
 

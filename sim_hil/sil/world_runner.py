@@ -117,8 +117,10 @@ class WorldRunner:
         """(target x, y; robots (R, 3)) as they truly were after the step nearest UNIX time unix_t (10 Hz: at
         1 m/s, 5 cm off at most); None where unix_t lies outside the kept trail."""
         with self.lock:
-            trail = np.array(self.trail).reshape(len(self.trail), -1)
-        if not len(trail) or not trail[0, 0] <= unix_t <= trail[-1, 0]:
+            if not self.trail:  # before the first step
+                return None
+            trail = np.array(self.trail)
+        if not trail[0, 0] <= unix_t <= trail[-1, 0]:
             return None
         row = trail[int(np.argmin(np.abs(trail[:, 0] - unix_t)))]
         return row[1:3], row[3:].reshape(-1, 3)

@@ -27,6 +27,7 @@ class StillRig:
 def test_truth_at_gives_the_step_nearest_a_stamp_and_knows_only_the_kept_trail():
     world = World(load_scenario("crowd"), seed=0, n_robots=2)
     runner = WorldRunner(world, [StillRig(), StillRig()])
+    assert runner.truth_at(0.0) is None  # nothing kept before the first step
     path, poses = [], []
     for _ in range(30):
         runner.step()
