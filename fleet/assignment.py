@@ -1,10 +1,15 @@
-"""Formation points to robots: minimum total distance (scipy.optimize.linear_sum_assignment), a hysteresis
-bonus for keeping last plan's slot, then local swaps that remove crossing paths (paper: "partial adjustment
-can be done locally to avoid path crossings").
+"""Formation points to robots: minimum total squared distance (scipy.optimize.linear_sum_assignment), a
+hysteresis bonus for keeping last plan's slot, then local swaps that remove crossing paths (paper: "partial
+adjustment can be done locally to avoid path crossings").
 
-Without the bonus the minimum-distance assignment never crosses (swapping two crossing paths shortens their
-sum by the triangle inequality); the bonus can trade a little distance for stability, and the swaps take
-back any crossing that trade made."""
+Why squared: robots in a file behind points in a file (a corridor) have the same total distance under every
+assignment, so the plain sum cannot tell the robot at the front from the one at the back, and the hysteresis
+bonus kept whatever slots they had: in the fast fleet (`corridor` seed 18) the last robot in the hall held
+the slot next to the target while the robot at the front was sent to the slot 2.3 m behind it, and the team
+fell out of the following band. Squared distance sends the front robot to the front point (swapping robots
+a < b between points p < q costs 2 (b - a)(q - p) more), and straight paths to the minimum-squared
+assignment keep the robots apart (Turpin, Michael and Kumar, "CAPT", 2014). The swaps take back any
+crossing that the bonus made."""
 
 from __future__ import annotations
 
@@ -19,8 +24,8 @@ from msgs.config import param
 
 @dataclass(frozen=True, slots=True)
 class AssignmentConfig:
-    keep_bonus: float = param(0.5, "distance a robot may save by giving up its last slot before it does "
-                                   "(hysteresis)", "m", lo=0.0, hi=10.0)
+    keep_bonus: float = param(0.5, "squared distance a robot may save by giving up its last slot before it "
+                                   "does (hysteresis)", "m^2", lo=0.0, hi=100.0)
     keep_radius: float = param(0.5, "a point this close to a robot's last slot counts as that slot", "m",
                                lo=0.0, hi=10.0)
 
@@ -43,7 +48,7 @@ def assign(robots: np.ndarray, points: np.ndarray, bonus: np.ndarray | None = No
     out = np.full(len(robots), -1, dtype=np.int64)
     if not len(robots) or not len(points):
         return out
-    cost = cdist(robots, points)
+    cost = cdist(robots, points, "sqeuclidean")
     if bonus is not None:
         cost = cost - bonus
     rows, cols = linear_sum_assignment(cost)

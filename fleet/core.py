@@ -123,7 +123,7 @@ class FleetCore:
             profiles = ScanProfiles.from_scans(np.array([[r.pose.x, r.pose.y] for r in fresh]),
                                                [r.scan_points for r in fresh])
             state = self.field.evaluate(occupancy, moving,
-                                        lambda xy: profiles.seen_free(target_pose.apply(xy)))
+                                        lambda xy: profiles.seen_free(target_pose.apply(xy)), robots_t)
             previous = np.array([self._slots[r.robot_id] for r in active if r.robot_id in self._slots])
             points_t = choose_points(self.field, state, n, self.cfg.formation, previous)
         elif self.mode == "fixed":

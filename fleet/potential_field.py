@@ -10,8 +10,17 @@
   point by point by `fleet.formation`, over a window of `ally_radius`.
 
 Admissible cells are free (at least robot radius + margin from every obstacle), inside the comfortable band,
-out of the keep-out disc around the target and out of the cone ahead of its motion, connected to the target
-through free space (scipy.ndimage.label), and, when the caller says how (`seen`), seen free by some lidar.
+out of the keep-out disc around the target and out of the cone ahead of its motion, connected through free
+space (scipy.ndimage.label) to the target or to a robot of the formation, and, when the caller says how
+(`seen`), seen free by some lidar.
+
+Why a robot seeds the connectivity too: a robot standing in the doorway the target just walked through is in
+the map (another robot's view of its body, shifted by the two robots' odometry drift, is not cleared), and it
+cuts the target off from the room behind it. With the target alone as seed, the whole band behind the target
+was unreachable and the formation spilled into the corridor ahead and into the interior of its walls, where a
+grazing ray had leaked (fast fleet, `corridor` seed 42: goals 3-4 m ahead of the target and 2 m inside the
+wall, and one robot drove into the wall beside the entrance). Space a robot stands in is space it can drive
+in.
 Costs are evaluated only over the comfort annulus, the only place a goal is normally chosen; the whole grid
 is evaluated on demand (fallback, plots)."""
 
@@ -99,12 +108,19 @@ class PotentialField:
         self.band_idx = np.flatnonzero(self._outside_keepout & (self._r <= cfg.comfort_max))
         # Free cells this close to the target seed the connectivity check: the target stands among them.
         self._seed_idx = np.flatnonzero(self._r <= cfg.inner_radius + grid.resolution)
+        reach = int(math.ceil((cfg.clearance + grid.resolution) / grid.resolution))
+        di, dj = np.meshgrid(np.arange(-reach, reach + 1), np.arange(-reach, reach + 1), indexing="ij")
+        near = np.hypot(di, dj) * grid.resolution <= cfg.clearance + grid.resolution
+        self._robot_offsets = np.stack([di[near], dj[near]], axis=-1)  # cells around a robot's own cell
         # A cell centre may lie up to half a diagonal from the obstacle point that marked its neighbour.
         self._cell_slack = grid.resolution * math.sqrt(0.5)
 
     def evaluate(self, occupancy: np.ndarray, moving: bool,
-                 seen: Callable[[np.ndarray], np.ndarray] | None = None) -> FieldState:
-        """The field of one plan. `seen`: whether target-frame points were seen free (None: all were)."""
+                 seen: Callable[[np.ndarray], np.ndarray] | None = None,
+                 robots: np.ndarray | None = None) -> FieldState:
+        """The field of one plan. `seen`: whether target-frame points were seen free (None: all were).
+        `robots`: (N, 2) target-frame positions of the formation's robots; free space around each is
+        reachable as the target's is."""
         obstacle = occupancy > 0.0
         if obstacle.any():
             distance = ndimage.distance_transform_edt(~obstacle) * self.grid.resolution
@@ -113,7 +129,7 @@ class PotentialField:
         free = distance - self._cell_slack > self.cfg.clearance
         labels, _ = ndimage.label(free)
         flat_labels = labels.ravel()
-        seeds = np.unique(flat_labels[self._seed_idx])
+        seeds = np.unique(flat_labels[self._seeds(robots)])
         seeds = seeds[seeds > 0]
         # a lookup table over the labels: np.isin sorts the whole grid for a handful of seed labels
         in_seeds = np.zeros(flat_labels.max() + 1, dtype=bool)
@@ -125,6 +141,19 @@ class PotentialField:
             admissible[admissible] = seen(self.grid.flat_to_xy(idx[admissible]))
         return FieldState(self.grid, distance, reachable, moving, idx,
                           self.obstacle_cost(distance.ravel()[idx]) + self._attract[idx], admissible, seen)
+
+    def _seeds(self, robots: np.ndarray | None) -> np.ndarray:
+        """Flat indices of the cells whose free-space components are reachable: around the target and
+        within `clearance` + one cell of each robot (its own cell is not free when it stands near a wall)."""
+        if robots is None or not len(robots):
+            return self._seed_idx
+        offsets = self._robot_offsets
+        ij = np.floor((np.asarray(robots, dtype=np.float64).reshape(-1, 2) + self.grid.half)
+                      / self.grid.resolution).astype(np.int64)
+        cells = (ij[:, None, :] + offsets[None, :, :]).reshape(-1, 2)
+        n = self.grid.cells
+        cells = cells[((cells >= 0) & (cells < n)).all(axis=1)]
+        return np.concatenate([self._seed_idx, cells[:, 0] * n + cells[:, 1]])
 
     def obstacle_cost(self, distance: np.ndarray) -> np.ndarray:
         """F_ro at the given distances (m) from the closest obstacle."""

@@ -4,14 +4,19 @@ A scan's points mark obstacle surfaces only; space behind a wall looks as empty 
 it, and at grazing incidence the hits along a wall are so sparse that a distance transform leaks through the
 gaps. A goal must therefore lie where a ray went past it: closer to some robot than that robot's scan
 reaches in the goal's direction. Each robot's scan is reduced to a range profile over angular bins; a bin's
-reach is the shortest range among itself and its neighbours, so a single dropped beam does not open a window
-through a wall."""
+reach is the shortest range within `NEIGHBOURS` bins either side. Two bins (4 degrees at 180 bins) is one
+spacing of a report's decimated scan (90 points per revolution): with only the adjacent bins, the empty bin
+between two reported beams took the far one's range, and one long return next to a dropped beam (1 % of
+beams) opened a window through a wall. Through such a window the formation once chose goals 2 m inside the
+solid wall of `corridor` (fast fleet, seed 42, a grazing return 5.5 m off a drifting robot)."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+
+NEIGHBOURS = 2  # bins either side of a direction whose returns bound how far a scan saw in it
 
 
 class ScanProfiles:
@@ -32,7 +37,9 @@ class ScanProfiles:
                 continue
             b = _bin(np.arctan2(d[:, 1], d[:, 0]), bins)
             np.minimum.at(ranges[i], b, np.hypot(d[:, 0], d[:, 1]))
-        reach = np.minimum(ranges, np.minimum(np.roll(ranges, 1, axis=1), np.roll(ranges, -1, axis=1)))
+        reach = ranges.copy()
+        for k in range(1, NEIGHBOURS + 1):
+            reach = np.minimum(reach, np.minimum(np.roll(ranges, k, axis=1), np.roll(ranges, -k, axis=1)))
         return ScanProfiles(origins, reach)
 
     def seen_free(self, xy: np.ndarray) -> np.ndarray:

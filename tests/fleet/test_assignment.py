@@ -1,4 +1,4 @@
-"""Formation points to robots: minimum distance, no crossing paths, hysteresis."""
+"""Formation points to robots: minimum squared distance, no crossing paths, hysteresis."""
 
 import itertools
 
@@ -15,8 +15,8 @@ point_sets = st.integers(2, 7).flatmap(
                         st.lists(st.floats(0.0, 3.0), min_size=n * n, max_size=n * n)))
 
 
-def path_length(robots, points, which):
-    return float(np.hypot(*(points[which] - robots).T).sum())
+def squared_length(robots, points, which):
+    return float(((points[which] - robots) ** 2).sum())
 
 
 @settings(max_examples=300, deadline=None)
@@ -37,11 +37,14 @@ def test_no_two_paths_cross_when_swapping_them_would_cost_no_more(data):
 
 @settings(max_examples=100, deadline=None)
 @given(point_sets)
-def test_without_a_bonus_the_total_distance_is_the_smallest_possible(data):
+def test_without_a_bonus_the_total_squared_distance_is_the_smallest_possible_unless_paths_crossed(data):
     robots, points, _ = (np.array(d, dtype=float) for d in data)
     which = assign(robots, points)
-    best = min(path_length(robots, points, np.array(p)) for p in itertools.permutations(range(len(robots))))
-    assert path_length(robots, points, which) <= best + 1e-9
+    best = min((np.array(p) for p in itertools.permutations(range(len(robots)))),
+               key=lambda p: squared_length(robots, points, p))
+    i, j = np.triu_indices(len(robots), k=1)
+    if not segments_cross(robots[i], points[best[i]], robots[j], points[best[j]]).any():
+        assert squared_length(robots, points, which) <= squared_length(robots, points, best) + 1e-9
 
 
 def test_crossing_paths_from_a_slot_bonus_are_uncrossed():
@@ -53,9 +56,19 @@ def test_crossing_paths_from_a_slot_bonus_are_uncrossed():
     assert list(which) == [0, 1]
 
 
+def test_in_a_file_the_front_robot_takes_the_front_point_whatever_the_slots_were():
+    robots = np.array([[-3.0, 0.0], [-2.0, 0.0], [-1.0, 0.0]])
+    points = np.array([[0.5, 0.0], [1.0, 0.0], [1.5, 0.0]])
+    # Last plan gave the robot at the back the front point: every assignment has the same total distance,
+    # so a distance cost would let the bonus keep that.
+    slots = [points[2], points[1], points[0]]
+    which = assign(robots, points, keep_bonus(slots, points, AssignmentConfig(keep_bonus=0.5)))
+    assert list(which) == [0, 1, 2]
+
+
 def test_a_robot_keeps_its_slot_unless_another_is_much_shorter():
     robots = np.array([[0.0, 0.0], [3.0, 0.0]])
-    points = np.array([[1.4, 1.0], [1.6, -1.0]])
+    points = np.array([[1.45, 1.0], [1.55, -1.0]])
     slots = [points[1], points[0]]  # the robots hold the far points, their paths do not cross
     cfg = AssignmentConfig(keep_bonus=0.5, keep_radius=0.3)
     assert list(assign(robots, points, keep_bonus(slots, points, cfg))) == [1, 0]

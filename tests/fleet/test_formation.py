@@ -99,3 +99,19 @@ def test_last_plans_points_are_kept_when_they_still_fit():
     fresh = choose_points(field, state, 3, FormationConfig(hold_weight=0.0))
     assert nearest(previous, pts).max() <= 0.15
     assert nearest(previous, fresh).max() > 0.15
+
+
+def test_a_room_cut_off_from_the_target_is_reachable_from_a_robot_standing_in_it(scene):
+    # A closed wall 0.9 m behind the target (in the map, a robot in the doorway closes it just as well).
+    # Without robots the band behind it is out of reach; with a robot standing there, it is its own space.
+    tmap = TargetMap(TargetMapConfig())
+    tmap.add(0.0, scene.wall((-0.9, -6.0), (-0.9, 6.0)), np.zeros((0, 2)), CFG.robot_radius, np.zeros(2),
+             CFG.target_radius)
+    field = PotentialField(tmap.grid, CFG)
+    occ = tmap.occupancy(Pose2D(), 0.0)
+    xy = field.grid.flat_to_xy(field.band_idx)
+    alone = field.evaluate(occ, moving=True)
+    with_robot = field.evaluate(occ, moving=True, robots=np.array([[-2.0, 0.5]]))
+    assert not alone.band_admissible[xy[:, 0] < -0.9].any()
+    assert with_robot.band_admissible[xy[:, 0] < -0.9].sum() > 100
+    assert (with_robot.band_admissible[xy[:, 0] > -0.9] == alone.band_admissible[xy[:, 0] > -0.9]).all()
