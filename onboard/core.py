@@ -33,10 +33,11 @@ from onboard.classical_planner import DwaConfig, DynamicWindowPlanner
 from onboard.clusters import ClusterConfig, segment
 from onboard.goal_source import Goal, GoalConfig, GoalSource
 from onboard.observation import ObservationSpec, build_observation
-from onboard.odometry import DiffDriveOdometry, OdometryConfig, PoseHistory
+from onboard.odometry import DiffDriveOdometry, OdometryConfig, PoseHistory, turn_about
 from onboard.perception import MapStack, base_to_odom, beams_in_base, to_body
 from onboard.policy import OnnxPolicy
 from onboard.safety import SafetyAction, SafetyConfig, SafetyGovernor, SafetyResult
+from onboard.scan_match import ScanMatchConfig, ScanMatcher
 from onboard.scan_motion import ScanMotion
 from onboard.target_tracker import TargetTracker, TrackerConfig
 
@@ -68,6 +69,7 @@ class OnboardConfig:
         0.5, "a fleet estimate older than this is ignored", "s", lo=0.01, hi=10.0
     )
     odometry: OdometryConfig = param(OdometryConfig(), "wheel odometry")
+    scan_match: ScanMatchConfig = param(ScanMatchConfig(), "heading correction from the lidar")
     clusters: ClusterConfig = param(ClusterConfig(), "scan segmentation")
     tracker: TrackerConfig = param(TrackerConfig(), "target tracker")
     goal: GoalConfig = param(GoalConfig(), "goal source")
@@ -155,6 +157,7 @@ class OnboardCore:
         self.planner = DynamicWindowPlanner(cfg.dwa)
         self.odometry = DiffDriveOdometry(cfg.odometry)
         self.history = PoseHistory()
+        self.scan_match = ScanMatcher(cfg.scan_match)
         self.maps = MapStack(self.spec)
         self.tracker = TargetTracker(cfg.tracker)
         self.goals = GoalSource(cfg.goal, cfg.robot_id, self.anchor)
@@ -222,6 +225,9 @@ class OnboardCore:
         else:
             poses = robot
         beams = base_to_odom(base, poses)
+        match = self.scan_match.correct(beams[valid], robot)
+        if match is not None:
+            beams = self._turn(beams, robot, match.rotation)
         self.scan_speeds = self.scan_motion.update(self.scan_points, beams[valid], robot[:2], scan.stamp)
         self.maps.add(beams)
         step = max(1, n // self.cfg.report_points) if self.cfg.report_points else 0
@@ -229,6 +235,13 @@ class OnboardCore:
             pts = beams[::step]
             self.scan_fleet = self.anchor.apply(pts[np.isfinite(pts[:, 0])]).astype(np.float32)
         return beams
+
+    def _turn(self, beams: np.ndarray, robot: np.ndarray, angle: float) -> np.ndarray:
+        """Apply a heading correction of `angle` about the robot's scan-time position: to the odometry, the
+        pose history and this scan's beams (returned)."""
+        self.odometry.turn(robot[:2], angle)
+        self.history.turn(robot[:2], angle)
+        return turn_about(beams, robot[:2], angle)
 
     def _tracking(
         self,

@@ -72,10 +72,22 @@ class DiffDriveOdometry:
         self.stamp = ws.stamp
         return Odometry(ws.stamp, self.pose, self.v, self.w)
 
+    def turn(self, center: np.ndarray, angle: float) -> None:
+        """Rotate the pose estimate by `angle` about the odom-frame point `center` (a heading correction)."""
+        (x, y), = turn_about(np.array([[self.pose.x, self.pose.y]]), center, angle)
+        self.pose = Pose2D(float(x), float(y), wrap_angle(self.pose.theta + angle))
+
     def wheel_speeds(self, v: float, w: float) -> tuple[float, float]:
         """Body (v, w) -> (left, right) wheel speeds in rad/s, with the same per-wheel signs."""
         r, b = self.cfg.wheel_radius, self.cfg.track_width
         return self.cfg.left_sign * (v - 0.5 * w * b) / r, self.cfg.right_sign * (v + 0.5 * w * b) / r
+
+
+def turn_about(points: np.ndarray, center: np.ndarray, angle: float) -> np.ndarray:
+    """(N, 2) points rotated by `angle` about `center` (2,)."""
+    c, s = math.cos(angle), math.sin(angle)
+    d = np.asarray(points, dtype=np.float64) - center[:2]
+    return np.stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]], axis=-1) + center[:2]
 
 
 class PoseHistory:
@@ -103,6 +115,16 @@ class PoseHistory:
             prev = self._buf[-1][3]
             theta = prev + math.remainder(theta - prev, 2.0 * math.pi)
         self._buf.append((odom.stamp, odom.pose.x, odom.pose.y, theta, odom.v, odom.w))
+
+    def turn(self, center: np.ndarray, angle: float) -> None:
+        """Rotate every remembered pose by `angle` about the odom-frame point `center`: a heading correction
+        moves the trajectory it rests on with it, so that interpolation stays continuous."""
+        if not self._buf:
+            return
+        a = np.asarray(self._buf)
+        a[:, 1:3] = turn_about(a[:, 1:3], center, angle)
+        a[:, 3] += angle
+        self._buf = deque(map(tuple, a.tolist()), maxlen=self._buf.maxlen)
 
     def at(self, t) -> np.ndarray:
         """(3,) for a scalar stamp, (N, 3) for (N,) stamps. Raises LookupError when empty."""

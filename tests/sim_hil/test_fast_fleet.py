@@ -5,11 +5,12 @@ import numpy as np
 import pytest
 
 from fleet.core import FleetConfig
-from onboard.core import OnboardCore
+from onboard.core import OnboardConfig, OnboardCore
 from onboard.odometry import DiffDriveOdometry, OdometryConfig
 from sim_hil.evaluation import SHIPPED_MODEL
 from sim_hil.fast_fleet import FastFleet, FastFleetConfig
 from sim_hil.scenarios import load_scenario
+from sim_hil.world.specs import EncoderSpec, RobotSpec
 
 
 def test_every_robot_receives_the_plans_the_coordinator_makes_at_its_rate():
@@ -88,3 +89,27 @@ def test_wheel_commands_are_driven_back_to_the_governed_body_command(signs):
         out = type(out)(left, right, v, w, out.report, out.safety, v, w)
         assert np.allclose(ff._body_command(out), (v, w))
     assert isinstance(ff.robots[0], OnboardCore)
+
+
+@pytest.mark.parametrize("matching", [False, True])
+def test_the_lidar_holds_the_heading_that_biased_wheels_lose(matching):
+    # Wheel radii 2 % apart on every robot (a worn tyre), no slip: the odometry alone turns away steadily.
+    from dataclasses import replace
+
+    from onboard.scan_match import ScanMatchConfig
+
+    sc = load_scenario("corridor")
+    worn = EncoderSpec(slip_std=0.0, radius_error_std=0.02)
+    sc = replace(sc, robot_spec=replace(RobotSpec(), encoders=worn))
+    cfg = FastFleetConfig(onboard=OnboardConfig(scan_match=ScanMatchConfig(enabled=matching)))
+    ff = FastFleet(sc, seed=3, cfg=cfg)
+    for _ in range(100):
+        truth = ff.world.robot_poses.copy()
+        step = ff.step()
+    errors = [abs(np.degrees(np.remainder(o.report.pose.theta - t[2] + np.pi, 2 * np.pi) - np.pi))
+              for o, t in zip(step.outputs, truth, strict=True)]
+    if matching:
+        assert max(errors) < 0.5
+        assert all(core.scan_match.accepted > 50 for core in ff.robots)
+    else:
+        assert max(errors) > 2.0

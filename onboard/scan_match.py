@@ -1,0 +1,173 @@
+"""Heading correction from the lidar: each scan is matched to a keyframe scan, and the odometry's heading is
+turned by what the match finds.
+
+Wheel odometry drifts in heading: a 0.5 % difference between the two wheel radii turns the estimate by
+1.3 degrees per metre driven (track 0.3 m), and its position error then grows with the distance. In the fast
+fleet (wheel radius error 0.5 %, slip 2 % per step), the robots' heading error after 60 s of `crowd` had a
+median of 41 degrees and their position error 1.9 m; after 30 s of `corridor`, a fifth of the coordinator's
+formation goals, as the robots drove to them, lay in or against walls (1.3 % without drift).
+
+The match is point-to-line ICP (Censi 2008's metric; nearest neighbours from scipy's cKDTree, each keyframe
+point's line through its neighbours in beam order, damped Gauss-Newton on rotation and shift), trimmed: only
+the `keep` fraction of the best-fitting pairs counts, and none farther apart than `max_pair_distance`, so
+that pedestrians who moved between the two scans do not pull on it. Point-to-point ICP was tried first: a
+return on a wall 8 m away lies up to 7 cm from the nearest keyframe return on the same wall (beams 1 degree
+apart), its residuals could not tell a good match from a bad one, and in the crowd it left a median 11
+degrees of heading error.
+
+Only the rotation is applied, about the robot: along a corridor the translation is not observable (every
+shift along the walls fits), while the walls' directions always fix the heading, and heading is what the
+wheels get wrong. A match is used only when enough pairs fit (`min_pairs`, `max_rms`) and its rotation is
+small (`max_rotation`): a bad match leaves the odometry as it was. The keyframe is the last scan, corrected,
+that lay `keyframe_distance` or `keyframe_angle` from the one before; every keyframe change hands on its
+match's error, so they are kept far apart (0.3 m and 15 degrees left a median 11 degrees in the crowd).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from msgs.config import param
+
+
+@dataclass(frozen=True, slots=True)
+class ScanMatchConfig:
+    enabled: bool = param(True, "correct the odometry's heading by matching scans")
+    iterations: int = param(8, "ICP iterations per scan", lo=1, hi=100)
+    keep: float = param(0.8, "fraction of the closest pairs an iteration fits (trimmed ICP)", lo=0.1, hi=1.0)
+    max_pair_distance: float = param(
+        0.3, "pairs farther apart than this are not fitted", "m", lo=0.01, hi=5.0
+    )
+    min_pairs: int = param(60, "a match needs at least this many fitted pairs", lo=3, hi=10000)
+    max_rms: float = param(
+        0.05,
+        "a match whose fitted pairs are farther apart (rms) than this is not used",
+        "m",
+        lo=0.001,
+        hi=1.0,
+    )
+    max_rotation: float = param(
+        0.05, "a match that turns the heading by more than this is not used", "rad", lo=0.001, hi=1.0
+    )
+    keyframe_distance: float = param(
+        2.0, "a new keyframe after the robot moved this far from the last", "m", lo=0.0, hi=10.0
+    )
+    keyframe_angle: float = param(1.0, "or turned this much", "rad", lo=0.0, hi=math.pi)
+    max_neighbour_gap: float = param(
+        0.3, "a keyframe return whose neighbours in beam order lie farther than this has no line", "m",
+        lo=0.01, hi=5.0,
+    )
+    damping: float = param(
+        1e-3, "Levenberg damping of each Gauss-Newton step: holds the shift along a corridor, which no "
+        "wall constrains", lo=0.0, hi=10.0,
+    )
+    max_range: float = param(
+        10.0, "returns farther than this are not matched (range noise, sparse walls)", "m", lo=0.1, hi=100.0
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class Match:
+    rotation: float  # rad, to turn the scan (and the robot) about the robot's position
+    pairs: int
+    rms: float
+
+
+class ScanMatcher:
+    """`correct(points, robot)`: odom-frame points of one scan and the robot's (x, y, theta) when it was
+    taken; returns the accepted `Match` (None: no keyframe yet, or the match was not good enough)."""
+
+    def __init__(self, cfg: ScanMatchConfig) -> None:
+        self.cfg = cfg
+        self._tree: cKDTree | None = None
+        self._normals = np.zeros((0, 2))
+        self._key_pose: np.ndarray | None = None
+        self.accepted = 0
+        self.rejected = 0
+
+    def reset(self) -> None:
+        self._tree = None
+        self._key_pose = None
+
+    def correct(self, points: np.ndarray, robot: np.ndarray) -> Match | None:
+        c = self.cfg
+        if not c.enabled:
+            return None
+        robot = np.asarray(robot, dtype=np.float64)
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        pts = pts[np.isfinite(pts).all(axis=1)]
+        near = np.hypot(pts[:, 0] - robot[0], pts[:, 1] - robot[1]) <= c.max_range
+        local = pts[near] - robot[:2]  # about the robot: the rotation applied is the fitted one
+        if self._tree is None:
+            self._keyframe(local, robot)
+            return None
+        match = self._icp(local, robot)
+        if match is None:
+            self.rejected += 1
+            if self._moved(robot):
+                self._keyframe(local, robot)
+            return None
+        self.accepted += 1
+        turned = robot.copy()
+        turned[2] += match.rotation
+        if self._moved(turned):
+            c_, s_ = math.cos(match.rotation), math.sin(match.rotation)
+            self._keyframe(local @ np.array([[c_, s_], [-s_, c_]]), turned)
+        return match
+
+    def _moved(self, robot: np.ndarray) -> bool:
+        k = self._key_pose
+        return (
+            math.hypot(robot[0] - k[0], robot[1] - k[1]) >= self.cfg.keyframe_distance
+            or abs(math.remainder(robot[2] - k[2], 2.0 * math.pi)) >= self.cfg.keyframe_angle
+        )
+
+    def _keyframe(self, local: np.ndarray, robot: np.ndarray) -> None:
+        """Keep the scan (beam order; `local` is about `robot`'s position) in the odom frame as the reference,
+        each return with the unit normal of the line through its two neighbours."""
+        pts = local + robot[:2]
+        if len(pts) < 3:
+            return
+        step = np.diff(pts, axis=0)
+        gap = np.hypot(step[:, 0], step[:, 1])
+        tangent = pts[2:] - pts[:-2]
+        length = np.hypot(tangent[:, 0], tangent[:, 1])
+        ok = (gap[:-1] <= self.cfg.max_neighbour_gap) & (gap[1:] <= self.cfg.max_neighbour_gap) & (length > 0)
+        if ok.sum() < self.cfg.min_pairs:
+            return
+        self._tree = cKDTree(pts[1:-1][ok])
+        self._normals = np.stack([-tangent[ok, 1], tangent[ok, 0]], axis=-1) / length[ok, None]
+        self._key_pose = robot.copy()
+
+    def _icp(self, local: np.ndarray, robot: np.ndarray) -> Match | None:
+        c = self.cfg
+        if len(local) < c.min_pairs:
+            return None
+        angle, shift = 0.0, np.zeros(2)
+        residual = np.zeros(0)
+        for _ in range(c.iterations):
+            cs, sn = math.cos(angle), math.sin(angle)
+            turned = local @ np.array([[cs, sn], [-sn, cs]])
+            moved = turned + robot[:2] + shift
+            d, j = self._tree.query(moved, distance_upper_bound=c.max_pair_distance)
+            ok = np.isfinite(d)
+            if ok.sum() < c.min_pairs:
+                return None
+            n = self._normals[j[ok]]
+            r = np.einsum("ij,ij->i", moved[ok] - self._tree.data[j[ok]], n)
+            fit = np.abs(r) <= np.quantile(np.abs(r), c.keep)
+            n, r, arm = n[fit], r[fit], turned[ok][fit]
+            # d(residual) / d(angle, shift): the normal against the point's arm turned by 90 degrees, and n
+            jac = np.stack([n[:, 1] * arm[:, 0] - n[:, 0] * arm[:, 1], n[:, 0], n[:, 1]], axis=-1)
+            step = np.linalg.solve(jac.T @ jac + c.damping * len(r) * np.eye(3), -jac.T @ r)
+            angle += float(step[0])
+            shift = shift + step[1:]
+            residual = r
+        rms = float(np.sqrt(np.mean(residual**2)))
+        if len(residual) < c.min_pairs or rms > c.max_rms or abs(angle) > c.max_rotation:
+            return None
+        return Match(angle, len(residual), rms)
