@@ -37,7 +37,10 @@ from msgs.config import param
 @dataclass(frozen=True, slots=True)
 class ScanMatchConfig:
     enabled: bool = param(True, "correct the odometry's heading by matching scans")
-    iterations: int = param(8, "ICP iterations per scan", lo=1, hi=100)
+    iterations: int = param(4, "ICP iterations per scan, at most", lo=1, hi=100)
+    tolerance: float = param(
+        1e-4, "iterations stop once a step turns less than this (rad) and shifts less (m)", lo=0.0, hi=0.1
+    )
     keep: float = param(0.8, "fraction of the closest pairs an iteration fits (trimmed ICP)", lo=0.1, hi=1.0)
     max_pair_distance: float = param(
         0.3, "pairs farther apart than this are not fitted", "m", lo=0.01, hi=5.0
@@ -159,7 +162,9 @@ class ScanMatcher:
                 return None
             n = self._normals[j[ok]]
             r = np.einsum("ij,ij->i", moved[ok] - self._tree.data[j[ok]], n)
-            fit = np.abs(r) <= np.quantile(np.abs(r), c.keep)
+            size = np.abs(r)
+            k = max(int(c.keep * len(size)) - 1, 0)
+            fit = size <= np.partition(size, k)[k]
             n, r, arm = n[fit], r[fit], turned[ok][fit]
             # d(residual) / d(angle, shift): the normal against the point's arm turned by 90 degrees, and n
             jac = np.stack([n[:, 1] * arm[:, 0] - n[:, 0] * arm[:, 1], n[:, 0], n[:, 1]], axis=-1)
@@ -167,6 +172,8 @@ class ScanMatcher:
             angle += float(step[0])
             shift = shift + step[1:]
             residual = r
+            if abs(step[0]) < c.tolerance and abs(step[1]) + abs(step[2]) < c.tolerance:
+                break
         rms = float(np.sqrt(np.mean(residual**2)))
         if len(residual) < c.min_pairs or rms > c.max_rms or abs(angle) > c.max_rotation:
             return None
