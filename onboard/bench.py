@@ -1,7 +1,9 @@
 """`follow-onboard bench`: scan-to-command latency of the whole onboard pipeline, per stage, as JSON.
 
 A synthetic room (walls, a few pillars, a walking target) is scanned with 360 beams; each cycle runs
-`OnboardCore.step` with an ONNX policy and records every stage with time.perf_counter. The network's inference
+`OnboardCore.step` with an ONNX policy and records every stage with time.perf_counter; then, as the daemon
+does once the motors have their command, `OnboardCore.correct_heading` (`scan_match_ms_*`, not part of the
+scan-to-command latency, but of the same 100 ms lidar period). The network's inference
 alone is also timed in onnxruntime and, where torch and `models` are installed (not on a robot), in torch
 eager by `python -m models.policy_timing` in a separate process, so `onboard` itself never imports torch.
 """
@@ -69,6 +71,7 @@ def run(iterations: int = 2000, warmup: int = 100, beams: int = 360) -> dict:
     v, w = 0.3, 0.2
     stage: dict[str, list[float]] = {s: [] for s in STAGES}
     total: list[float] = []
+    matching: list[float] = []  # OnboardCore.correct_heading, after the command
     for k in range(warmup + iterations):
         t = k * dt
         target = np.array([1.5 + 0.3 * math.sin(0.1 * t), 0.3 * math.cos(0.1 * t)])
@@ -91,8 +94,11 @@ def run(iterations: int = 2000, warmup: int = 100, beams: int = 360) -> dict:
         t0 = time.perf_counter()
         out = core.step(scan, ws, plan, est, t, clock=time.perf_counter)
         t1 = time.perf_counter()
+        core.correct_heading()
+        t2 = time.perf_counter()
         if k >= warmup:
             total.append(t1 - t0)
+            matching.append(t2 - t1)
             for s in STAGES:
                 stage[s].append(out.stage_s[s])
     obs = build_observation(
@@ -110,6 +116,8 @@ def run(iterations: int = 2000, warmup: int = 100, beams: int = 360) -> dict:
         "model": SHIPPED_MODEL.name,
         "total_ms_p50": _pct(total, 50),
         "total_ms_p99": _pct(total, 99),
+        "scan_match_ms_p50": _pct(matching, 50),
+        "scan_match_ms_p99": _pct(matching, 99),
     }
     for s in STAGES:
         result[f"{s}_ms_p50"] = _pct(stage[s], 50)

@@ -33,7 +33,7 @@ from onboard.classical_planner import DwaConfig, DynamicWindowPlanner
 from onboard.clusters import ClusterConfig, segment
 from onboard.goal_source import Goal, GoalConfig, GoalSource
 from onboard.observation import ObservationSpec, build_observation
-from onboard.odometry import DiffDriveOdometry, OdometryConfig, PoseHistory, turn_about
+from onboard.odometry import DiffDriveOdometry, OdometryConfig, PoseHistory
 from onboard.perception import MapStack, base_to_odom, beams_in_base, to_body
 from onboard.policy import OnnxPolicy
 from onboard.safety import SafetyAction, SafetyConfig, SafetyGovernor, SafetyResult
@@ -158,6 +158,7 @@ class OnboardCore:
         self.odometry = DiffDriveOdometry(cfg.odometry)
         self.history = PoseHistory()
         self.scan_match = ScanMatcher(cfg.scan_match)
+        self._unmatched: tuple[np.ndarray, np.ndarray] | None = None  # the last scan, for correct_heading
         self.maps = MapStack(self.spec)
         self.tracker = TargetTracker(cfg.tracker)
         self.goals = GoalSource(cfg.goal, cfg.robot_id, self.anchor)
@@ -225,9 +226,7 @@ class OnboardCore:
         else:
             poses = robot
         beams = base_to_odom(base, poses)
-        match = self.scan_match.correct(beams[valid], robot)
-        if match is not None:
-            beams = self._turn(beams, robot, match.rotation)
+        self._unmatched = (beams[valid], robot)
         self.scan_speeds = self.scan_motion.update(self.scan_points, beams[valid], robot[:2], scan.stamp)
         self.maps.add(beams)
         step = max(1, n // self.cfg.report_points) if self.cfg.report_points else 0
@@ -236,12 +235,20 @@ class OnboardCore:
             self.scan_fleet = self.anchor.apply(pts[np.isfinite(pts[:, 0])]).astype(np.float32)
         return beams
 
-    def _turn(self, beams: np.ndarray, robot: np.ndarray, angle: float) -> np.ndarray:
-        """Apply a heading correction of `angle` about the robot's scan-time position: to the odometry, the
-        pose history and this scan's beams (returned)."""
-        self.odometry.turn(robot[:2], angle)
-        self.history.turn(robot[:2], angle)
-        return turn_about(beams, robot[:2], angle)
+    def correct_heading(self) -> None:
+        """Match the last scan to the keyframe (`onboard.scan_match`) and turn the odometry and the pose
+        history by what it finds, about the robot's scan-time position. Callers run it after the cycle's
+        command is out: it takes about 1 ms, off the scan-to-command path, and the next cycle starts from the
+        corrected heading (this scan's map points keep the uncorrected one, a per-scan correction of a few
+        hundredths of a degree)."""
+        if self._unmatched is None:
+            return
+        points, robot = self._unmatched
+        self._unmatched = None
+        match = self.scan_match.correct(points, robot)
+        if match is not None:
+            self.odometry.turn(robot[:2], match.rotation)
+            self.history.turn(robot[:2], match.rotation)
 
     def _tracking(
         self,

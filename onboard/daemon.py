@@ -310,6 +310,7 @@ class OnboardDaemon:
             self.notifier.status(text)
             log.info("onboard event=mode status=%r", text)
         self._publish_status(report, out, now, healthy)
+        self.core.correct_heading()  # off the scan-to-command path: the motors have their command
         return out
 
     def _inputs_fresh(self, now: float) -> bool:

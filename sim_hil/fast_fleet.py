@@ -128,6 +128,7 @@ class FastFleet:
         outputs = []
         for core, p, command in zip(self.robots, pending, commands, strict=True):
             out = core.finish(p, command)
+            core.correct_heading()  # after the command, as the daemon does
             if plan is not None and plan.goal_for(core.cfg.robot_id) is not None:
                 self.stats.plans_delivered[core.cfg.robot_id] += 1
             payload = encode(out.report)
