@@ -92,10 +92,6 @@ class ScanMatcher:
         self.accepted = 0
         self.rejected = 0
 
-    def reset(self) -> None:
-        self._tree = None
-        self._key_pose = None
-
     def correct(self, points: np.ndarray, robot: np.ndarray) -> Match | None:
         c = self.cfg
         if not c.enabled:
@@ -175,6 +171,7 @@ class ScanMatcher:
             if abs(step[0]) < c.tolerance and abs(step[1]) + abs(step[2]) < c.tolerance:
                 break
         rms = float(np.sqrt(np.mean(residual**2)))
-        if len(residual) < c.min_pairs or rms > c.max_rms or abs(angle) > c.max_rotation:
+        good = math.isfinite(angle) and len(residual) >= c.min_pairs and rms <= c.max_rms  # False on NaN
+        if not good or abs(angle) > c.max_rotation:
             return None
         return Match(angle, len(residual), rms)

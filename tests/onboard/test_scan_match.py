@@ -75,3 +75,14 @@ def test_people_who_moved_since_the_keyframe_do_not_pull_on_the_heading():
     match = m.correct(with_people(points, people + rng.normal(0.0, 0.15, people.shape)), believed)
     assert match is not None
     assert math.degrees(match.rotation) == pytest.approx(-1.5, abs=0.15)
+
+
+def test_returns_that_are_not_numbers_are_left_out_of_the_match():
+    m = ScanMatcher(ScanMatchConfig())
+    m.correct(scan_of(ROOM, (0.0, 0.0, 0.0)), np.zeros(3))
+    points, believed = seen_with_heading_error(ROOM, (0.3, 0.0, 0.0), math.radians(1.0))
+    points[::7] = np.nan
+    points[3] = np.inf
+    match = m.correct(points, believed)
+    assert match is not None and math.isfinite(match.rotation)
+    assert math.degrees(match.rotation) == pytest.approx(-1.0, abs=0.05)
