@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy import ndimage
 
 NEIGHBOURS = 2  # bins either side of a direction whose returns bound how far a scan saw in it
 
@@ -37,9 +38,7 @@ class ScanProfiles:
                 continue
             b = _bin(np.arctan2(d[:, 1], d[:, 0]), bins)
             np.minimum.at(ranges[i], b, np.hypot(d[:, 0], d[:, 1]))
-        reach = ranges.copy()
-        for k in range(1, NEIGHBOURS + 1):
-            reach = np.minimum(reach, np.minimum(np.roll(ranges, k, axis=1), np.roll(ranges, -k, axis=1)))
+        reach = ndimage.minimum_filter1d(ranges, size=2 * NEIGHBOURS + 1, axis=1, mode="wrap")
         return ScanProfiles(origins, reach)
 
     def seen_free(self, xy: np.ndarray) -> np.ndarray:

@@ -226,8 +226,9 @@ class OnboardCore:
         else:
             poses = robot
         beams = base_to_odom(base, poses)
-        self._unmatched = (beams[valid], robot)
-        self.scan_speeds = self.scan_motion.update(self.scan_points, beams[valid], robot[:2], scan.stamp)
+        returns = beams[valid]
+        self._unmatched = (returns, robot)
+        self.scan_speeds = self.scan_motion.update(self.scan_points, returns, robot[:2], scan.stamp)
         self.maps.add(beams)
         step = max(1, n // self.cfg.report_points) if self.cfg.report_points else 0
         if step:

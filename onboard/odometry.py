@@ -85,9 +85,7 @@ class DiffDriveOdometry:
 
 def turn_about(points: np.ndarray, center: np.ndarray, angle: float) -> np.ndarray:
     """(N, 2) points rotated by `angle` about `center` (2,)."""
-    c, s = math.cos(angle), math.sin(angle)
-    d = np.asarray(points, dtype=np.float64) - center[:2]
-    return np.stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]], axis=-1) + center[:2]
+    return Pose2D(float(center[0]), float(center[1]), angle).apply(np.asarray(points) - center[:2])
 
 
 class PoseHistory:

@@ -32,6 +32,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from msgs.config import param
+from msgs.geometry import Pose2D
 
 
 @dataclass(frozen=True, slots=True)
@@ -114,8 +115,7 @@ class ScanMatcher:
         turned = robot.copy()
         turned[2] += match.rotation
         if self._moved(turned):
-            c_, s_ = math.cos(match.rotation), math.sin(match.rotation)
-            self._keyframe(local @ np.array([[c_, s_], [-s_, c_]]), turned)
+            self._keyframe(Pose2D(0.0, 0.0, match.rotation).apply(local), turned)
         return match
 
     def _moved(self, robot: np.ndarray) -> bool:
@@ -149,8 +149,7 @@ class ScanMatcher:
         angle, shift = 0.0, np.zeros(2)
         residual = np.zeros(0)
         for _ in range(c.iterations):
-            cs, sn = math.cos(angle), math.sin(angle)
-            turned = local @ np.array([[cs, sn], [-sn, cs]])
+            turned = Pose2D(0.0, 0.0, angle).apply(local)
             moved = turned + robot[:2] + shift
             d, j = self._tree.query(moved, distance_upper_bound=c.max_pair_distance)
             ok = np.isfinite(d)
