@@ -38,6 +38,15 @@ passer-by in it was taken for the target (issue 9: 4 of 5 SIL runs). So a coasti
 A visible track (seen in the last scan) shares out as before. A LOST track that the fleet's estimate
 re-designates keeps its distractors, and the designation takes neither a body known not to be the target in
 view nor, while one of the target's shape lies within designate_radius, a body of another shape.
+
+A re-designation on the fleet's estimate (a robot that has no track, or lost it) takes a body only within
+`redesignate_margin` (0.35 m, for the robots' frames disagreeing) plus the estimate's own chi-square gate of
+it, never more than designate_radius (1 m, the reach of an operator's rough hint). In the fast fleet's crowd
+(50 episodes of 60 s, 3 robots) a fixed 1 m reach made 361 re-designations: the 302 that took the target lay
+at most 0.30 m from the estimate, the 59 that took someone else 0.13-1.0 m (median 0.74 m), while the
+estimate itself lay within 0.13 m of the true target: the robot could not see the target, and took a
+pedestrian beside it. Those wrong designations began the wrong tracks of 26 of the 28 episodes that had
+one; with the bounded reach, 2 episodes had a wrong track (both begun by a coasting track taking a passer-by).
 """
 
 from __future__ import annotations
@@ -76,6 +85,15 @@ class TrackerConfig:
     lost_timeout: float = param(3.0, "coasting longer than this reports LOST", "s", lo=0.1, hi=60.0)
     designate_radius: float = param(
         1.0, "a designation hint picks the nearest candidate within this", "m", lo=0.05, hi=10.0
+    )
+    redesignate_margin: float = param(
+        0.35,
+        "a re-designation on the fleet's estimate picks a candidate within this of it, plus the estimate's "
+        "own gate (chi-square on its covariance), at most designate_radius: the robots' frames disagree by "
+        "this much",
+        "m",
+        lo=0.0,
+        hi=10.0,
     )
     max_fit_rms: float = param(
         0.025,
@@ -288,6 +306,7 @@ class TargetTracker:
         self.t = 0.0  # stamp the filter state refers to
         self.last_seen = -math.inf
         self.hint: np.ndarray | None = None
+        self.hint_radius = cfg.designate_radius  # a designation takes a candidate within this of the hint
         self.last_distance2: float | None = None  # Mahalanobis d^2 of the last accepted lidar measurement
         self._q_memo: dict[float, np.ndarray] = {}
         self._scan_t = -math.inf  # stamp of the last scan
@@ -299,11 +318,16 @@ class TargetTracker:
     def active(self) -> bool:
         return self.kf is not None
 
-    def designate(self, hint: np.ndarray, keep_distractors: bool = False) -> None:
-        """Forget the track; the next scan initialises it on the candidate nearest `hint` (odom frame).
-        `keep_distractors`: the objects known not to be the target stay known, and are not taken."""
+    def designate(
+        self, hint: np.ndarray, keep_distractors: bool = False, radius: float | None = None
+    ) -> None:
+        """Forget the track; the next scan initialises it on the candidate nearest `hint` (odom frame), within
+        `radius` of it (default designate_radius, at most that). `keep_distractors`: the objects known not to
+        be the target stay known, and are not taken."""
         self.kf = None
         self.hint = np.asarray(hint, dtype=np.float64).reshape(2)
+        reach = self.cfg.designate_radius
+        self.hint_radius = reach if radius is None else min(radius, reach)
         if not keep_distractors:
             self.distractors.clear()
 
@@ -384,7 +408,7 @@ class TargetTracker:
         c = self.cfg
         none = (np.zeros((0, 2)), np.zeros(0, dtype=bool))
         pred = None if self.kf is None else self.kf.x[:2]
-        ref, reach = (pred, c.max_jump) if pred is not None else (self.hint, c.designate_radius)
+        ref, reach = (pred, c.max_jump) if pred is not None else (self.hint, self.hint_radius)
         if ref is None or not clusters:
             return none
         # Only clusters that could pass the gate, or be taken for the target soon, are worth a fit (a scan
@@ -488,8 +512,8 @@ class TargetTracker:
                 dis.predict(stamp)
                 known = dis.coexisted & (dis.seen >= previous)
                 d[(dis.mahalanobis2(cands)[known] <= self.cfg.gate_chi2).any(axis=0)] = np.inf
-                k = int(np.argmin(np.where(shaped & (d <= self.cfg.designate_radius), d - 1e3, d)))
-                if d[k] <= self.cfg.designate_radius:
+                k = int(np.argmin(np.where(shaped & (d <= self.hint_radius), d - 1e3, d)))
+                if d[k] <= self.hint_radius:
                     self._start(cands[k], stamp)
                     dis.clear()
                     dis.predict(stamp)
@@ -544,14 +568,17 @@ class TargetTracker:
 
     def update_external(self, z: np.ndarray, r: np.ndarray, stamp: float) -> bool:
         """A position measurement from elsewhere (the fleet's fused estimate, a beacon), odom frame, with its
-        2x2 covariance. Gated like a lidar measurement; when no track exists it seeds the designation hint.
-        Returns whether it was applied."""
+        2x2 covariance. Gated like a lidar measurement; when no track exists (or it is LOST) it seeds the
+        designation hint, which takes a body only within redesignate_margin plus the gate of `r` from `z`:
+        the fleet's estimate of a tracked target lies within centimetres of it, and a body 0.5-1 m from it
+        is someone else (module docstring). Returns whether it was applied."""
         z = np.asarray(z, dtype=np.float64).reshape(2)
         r = np.asarray(r, dtype=np.float64).reshape(2, 2)
         if not (np.isfinite(z).all() and np.isfinite(r).all()):
             return False
         if self.kf is None or self.status(stamp) is TargetStatus.LOST:
-            self.designate(z, keep_distractors=True)
+            spread = math.sqrt(self.cfg.gate_chi2 * max(float(np.linalg.eigvalsh(0.5 * (r + r.T))[-1]), 0.0))
+            self.designate(z, keep_distractors=True, radius=self.cfg.redesignate_margin + spread)
             return False
         self.predict(stamp)
         if self.mahalanobis2(z, r) > self.cfg.gate_chi2:

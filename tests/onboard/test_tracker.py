@@ -245,6 +245,25 @@ def test_a_lost_track_redesignated_by_the_fleet_skips_a_known_body_in_view():
     for k in range(10, 45):  # the target hidden until the track is LOST
         trk.step([arc([3.0, 0.7])], SENSOR, 0.1 * k)
     assert trk.status(4.4) is TargetStatus.LOST
-    trk.update_external(np.array([3.0, 0.6]), np.eye(2) * 0.01, 4.4)  # nearer the pedestrian than the target
+    # nearer the pedestrian than the target, and uncertain enough (0.2 m) to reach the target 0.8 m away
+    trk.update_external(np.array([3.0, 0.6]), np.eye(2) * 0.04, 4.4)
     est = trk.step([arc([3.0, 0.7]), arc([3.1, -0.2])], SENSOR, 4.5)
     assert est.status is TargetStatus.TRACKING and np.hypot(est.x - 3.1, est.y + 0.2) < 0.05
+
+
+def test_a_redesignation_on_a_precise_fleet_estimate_takes_no_body_far_from_it():
+    """The fleet's estimate (3 cm std) says the target is at (3, 0); the robot does not see it there, only a
+    pedestrian 0.7 m away: it waits instead of taking the pedestrian (in the fast fleet's crowd, 59 of 361
+    re-designations took someone 0.5-1 m from the estimate, and started most of the fleet's wrong tracks),
+    and takes the target once it is seen where the estimate says."""
+    trk = TargetTracker(CFG)
+    trk.update_external(np.array([3.0, 0.0]), np.eye(2) * 0.03**2, 0.0)
+    for k in range(1, 5):
+        assert trk.step([arc([3.0, 0.7])], SENSOR, 0.1 * k) is None
+    est = trk.step([arc([3.0, 0.7]), arc([3.05, 0.05])], SENSOR, 0.5)
+    assert est.status is TargetStatus.TRACKING and np.hypot(est.x - 3.05, est.y - 0.05) < 0.05
+    # an operator's hint is rough: it takes the nearest body within designate_radius (1 m)
+    rough = TargetTracker(CFG)
+    rough.designate(np.array([3.0, 0.0]))
+    est = rough.step([arc([3.0, 0.7])], SENSOR, 0.1)
+    assert est.status is TargetStatus.TRACKING and np.hypot(est.x - 3.0, est.y - 0.7) < 0.05
