@@ -9,11 +9,13 @@ Mahalanobis distance d^2 = y^T S^-1 y inside the chi-square gate. No candidate i
 optional beacon enter as further position measurements with their own covariance.
 
 Identity: the other target-sized objects around the track (pedestrians, robots) get tracks of their own
-(`onboard.distractors`), and every scan the target and they share the candidates out by least d^2 (greedy
-global nearest neighbour). An object that was ever seen in the same scan as the target is certainly not the
-target, and competes with it on equal terms, so a pedestrian who walks on beside the hidden target keeps its
-own identity instead of taking the target's; an object first seen while the target was hidden may be the
-target coming back, and only gets what the target's gate leaves.
+(`onboard.distractors`), and every scan the target and they share the candidates out by least d^2 + ln det S
+(the negative log-likelihood; greedy global nearest neighbour). By d^2 alone, a loose track's wide gate
+explains a body better than the target's tight one: a pedestrian's new track took the visible target's body
+beside it, and the target's track coasted with the body in view. An object that was ever seen in the same scan
+as the target is certainly not the target, and competes with it on equal terms, so a pedestrian who walks on
+beside the hidden target keeps its own identity instead of taking the target's; an object first seen while the
+target was hidden may be the target coming back, and only gets what the target's gate leaves.
 
 Re-acquiring a hidden target (the track coasting: the last scan did not see it, and it has been unseen for
 more than `coast_after`, 0.5 s; a passer-by crossing the line of sight for a moment is re-acquired as a
@@ -258,6 +260,36 @@ def robust_circle(
     return c, n_in
 
 
+def split_circles(
+    points: np.ndarray, radius: float, start: np.ndarray, sensor: np.ndarray, tol: float, rounds: int = 2
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The bodies of known radius in one merged segment, as [(centre, arc points)]: the circle nearest
+    `start` (the track's prediction, `robust_circle`) and, when at least 3 points lie off it, a second one
+    fitted to those (started a radius beyond their mean, seen from `sensor`); then each point goes to the
+    circle it lies nearer and each circle is refitted on its own points, `rounds` times. A person touching
+    the target shows as one segment; a single circle fitted to it takes the contact's points of the other
+    body into its arc and fails the shape checks though its centre is right (fast fleet, crowd seed 37: the
+    centre 1-3 cm off, fit RMS 2.7 cm, radius 0.30 m), the target's track coasts, and the other body's
+    track takes the target when they part. An arc is the points within `tol` of its circle."""
+    first, _ = robust_circle(points, radius, start, tol)
+    centres = [first]
+    off = np.abs(np.hypot(*(points - first).T) - radius) > tol
+    if off.sum() >= 3:
+        mean = points[off].mean(axis=0)
+        away = mean - sensor
+        away = away / max(float(np.hypot(*away)), 1e-9)
+        second, n_in = robust_circle(points[off], radius, mean + radius * away, tol)
+        if n_in >= 3:
+            centres.append(second)
+    residual = np.stack([np.abs(np.hypot(*(points - x).T) - radius) for x in centres])
+    for _ in range(rounds if len(centres) == 2 else 0):
+        mine = residual.argmin(axis=0)
+        centres = [robust_circle(points[mine == k], radius, x, tol)[0] for k, x in enumerate(centres)]
+        residual = np.stack([np.abs(np.hypot(*(points - x).T) - radius) for x in centres])
+    mine = residual.argmin(axis=0)
+    return [(x, points[(mine == k) & (residual[k] <= tol)]) for k, x in enumerate(centres)]
+
+
 def free_radii(arcs: _Arcs, centres: np.ndarray, iterations: int = 5) -> np.ndarray:
     """`free_radius` of every fit in `arcs` at once, started at `centres` (fits, 2): (fits,)."""
     c = _complex(np.asarray(centres, dtype=np.float64))
@@ -400,8 +432,9 @@ class TargetTracker:
         """(M, 2) fitted centres of the clusters that look like the target: the right size, and a circle of
         the target's radius fits them (RMS residual <= max_fit_rms); one per body. With a track, a cluster
         near the prediction that fails (the target touching a pedestrian or a wall merges into one segment)
-        is tried again on its points near the prediction alone. With a track, clusters up to
-        `distractor_margin` beyond the gate's reach count too: the objects the target could be taken for.
+        is tried again as up to two circles (`split_circles`), the first from the prediction. With a track,
+        clusters up to `distractor_margin` beyond the gate's reach count too: the objects the target could be
+        taken for.
         Also (M,) whether each passed the strict shape check (`strict` only, else all False): its radius
         measured (free circle fit) within radius_tolerance whatever its number of returns, and a fit RMS of
         at most coast_fit_rms."""
@@ -451,27 +484,28 @@ class TargetTracker:
                 radius = free_radii(sub.subset(measured), centres[measured])
                 radius_fits[measured] = np.abs(radius - c.target_radius) <= c.radius_tolerance
             radius_ok = radius_fits | ~(ok & (sub.counts >= 6))
-            found = dict(zip(fits[ok & radius_ok].tolist(), centres[ok & radius_ok], strict=True))
+            kept = ok & radius_ok
+            found = {(i, 0): x for i, x in zip(fits[kept].tolist(), centres[kept], strict=True)}
             if strict:
                 good = radius_fits & (rms <= c.coast_fit_rms)
-                shaped = dict(zip(fits.tolist(), good.tolist(), strict=True))
+                shaped = {(i, 0): g for i, g in zip(fits.tolist(), good.tolist(), strict=True)}
         if pred is not None:
             for i in np.flatnonzero(~fitted & (near <= reach)):
                 pts = xy[arcs.starts[i] : arcs.starts[i] + arcs.counts[i]]
-                centre, _ = robust_circle(pts, c.target_radius, pred, 3.0 * c.measurement_std)
-                arc = pts[np.abs(np.hypot(*(pts - centre).T) - c.target_radius) <= 3.0 * c.measurement_std]
-                if len(arc) < max(3, c.min_points):
-                    continue
-                rms = fit_rms(arc, centre, c.target_radius)
-                if rms > c.max_fit_rms:
-                    continue
-                radius_fits = (len(arc) >= 6 or strict) and (
-                    abs(free_radius(arc, centre) - c.target_radius) <= c.radius_tolerance
-                )
-                if len(arc) >= 6 and not radius_fits:
-                    continue
-                found[int(i)] = centre
-                shaped[int(i)] = strict and radius_fits and rms <= c.coast_fit_rms
+                split = split_circles(pts, c.target_radius, pred, sensor, 3.0 * c.measurement_std)
+                for j, (centre, arc) in enumerate(split):
+                    if len(arc) < max(3, c.min_points):
+                        continue
+                    rms = fit_rms(arc, centre, c.target_radius)
+                    if rms > c.max_fit_rms:
+                        continue
+                    radius_fits = (len(arc) >= 6 or strict) and (
+                        abs(free_radius(arc, centre) - c.target_radius) <= c.radius_tolerance
+                    )
+                    if len(arc) >= 6 and not radius_fits:
+                        continue
+                    found[(int(i), j)] = centre
+                    shaped[(int(i), j)] = strict and radius_fits and rms <= c.coast_fit_rms
         order = sorted(found)
         centres, groups = _one_per_body(np.array([found[i] for i in order]).reshape(-1, 2), c.target_radius)
         good = np.zeros(len(centres), dtype=bool)
@@ -540,11 +574,10 @@ class TargetTracker:
             rival = dis.coexisted & ~in_view & ~comeback
             d2[~(shaped & np.isfinite(others[comeback | rival]).any(axis=0))] = np.inf
             tier = np.append(1, np.where(in_view, 0, np.where(rival, 1, 2)))
-            (a, b), (_, d) = (self.kf.P[:2, :2] + r).tolist()
-            cost = np.vstack([d2[None] + math.log(a * d - b * b), others + dis.log_det()[:, None]])
         else:
             tier = np.append(0, np.where(dis.coexisted, 0, 1))
-            cost = np.vstack([d2[None], others])
+        (a, b), (_, d) = (self.kf.P[:2, :2] + r).tolist()
+        cost = np.vstack([d2[None] + math.log(a * d - b * b), others + dis.log_det()[:, None]])
         taken = _share_out(cost, tier)
         seen = taken[0] >= 0
         if seen:
@@ -628,9 +661,9 @@ def _one_per_body(centres: np.ndarray, radius: float) -> tuple[np.ndarray, list[
 
 
 def _share_out(cost: np.ndarray, tier: np.ndarray) -> np.ndarray:
-    """Greedy global nearest neighbour: (T, M) d^2 of M candidates from T tracks (inf: outside the gate), and
-    (T,) each track's tier. Pairs are taken by least d^2, a lower tier's before a higher one's, each track and
-    candidate at most once. Returns (T,) the candidate each track took, or -1."""
+    """Greedy global nearest neighbour: (T, M) costs of M candidates from T tracks (inf: outside the gate),
+    and (T,) each track's tier. Pairs are taken by least cost, a lower tier's before a higher one's, each
+    track and candidate at most once. Returns (T,) the candidate each track took, or -1."""
     n_tracks, m = cost.shape
     taken = np.full(n_tracks, -1)
     if not m:

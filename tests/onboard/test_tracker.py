@@ -267,3 +267,61 @@ def test_a_redesignation_on_a_precise_fleet_estimate_takes_no_body_far_from_it()
     rough.designate(np.array([3.0, 0.0]))
     est = rough.step([arc([3.0, 0.7])], SENSOR, 0.1)
     assert est.status is TargetStatus.TRACKING and np.hypot(est.x - 3.0, est.y - 0.7) < 0.05
+
+
+def scan_of(circles, increment=0.0174533, noise=0.0, rng=None):
+    """One cluster: the returns of the beams (from the sensor at the origin, `increment` rad apart: 1 degree)
+    that hit the circles [(x, y, r)], each at the nearest hit, in beam order (the bodies touch: one
+    segment)."""
+    hits = []
+    for a in np.arange(-math.pi, math.pi, increment):
+        u = np.array([math.cos(a), math.sin(a)])
+        best = math.inf
+        for x, y, r in circles:
+            b = u @ np.array([x, y])
+            disc = b * b - (x * x + y * y - r * r)
+            if disc >= 0.0 and b - math.sqrt(disc) > 0.0:
+                best = min(best, b - math.sqrt(disc))
+        if math.isfinite(best):
+            hits.append(best * u)
+    pts = np.array(hits)
+    if noise:
+        pts += rng.normal(0.0, noise, pts.shape)
+    return Cluster(pts, pts.mean(axis=0), float(np.linalg.norm(pts[-1] - pts[0])), 0, len(pts) - 1)
+
+
+def test_two_bodies_touching_in_one_segment_are_two_candidates():
+    """A person touching the target (centres 0.48 m apart) merges with it into one segment 0.7 m wide; a
+    single circle fitted to it took the contact's returns of the other body and failed the shape checks, and
+    neither body was a candidate (fast fleet, crowd seed 37). Both are, each where it is."""
+    rng = np.random.default_rng(1)
+    trk = TargetTracker(CFG)
+    trk.designate(np.array([3.0, 0.0]))
+    trk.step([arc([3.0, 0.0])], SENSOR, 0.0)
+    merged = scan_of([(3.0, 0.0, 0.25), (3.1, 0.47, 0.25)], noise=0.01, rng=rng)
+    cands = trk.candidates([merged], SENSOR)
+    assert len(cands) == 2
+    for centre in ([3.0, 0.0], [3.1, 0.47]):
+        assert np.hypot(*(cands - centre).T).min() < 0.04, cands
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_target_keeps_its_track_while_a_passer_by_brushes_past_it(seed):
+    """A pedestrian walks past the standing target at 0.5 m/s, touching it (one segment) for 0.8 s: the track
+    stays on the target and sees it in at least 3 of 4 of the touching scans. Before the split, it saw it in
+    1-2 of the 8 and, with seed 1, the pedestrian took it and led it 1 m off."""
+    rng = np.random.default_rng(seed)
+    trk = TargetTracker(CFG)
+    trk.designate(np.array([3.0, 0.0]))
+    seen_touching = []
+    for k in range(40):
+        ped = (2.0 + 0.05 * k, 0.47)
+        bodies = [(3.0, 0.0, 0.25), (*ped, 0.25)]
+        touching = math.hypot(ped[0] - 3.0, ped[1]) < 0.52
+        segments = [bodies] if touching else [bodies[:1], bodies[1:]]
+        clusters = [scan_of(b, noise=0.01, rng=rng) for b in segments]
+        est = trk.step(clusters, SENSOR, 0.1 * k)
+        assert math.hypot(est.x - 3.0, est.y) < 0.05, (k, est.x, est.y)
+        if touching:
+            seen_touching.append(est.status is TargetStatus.TRACKING)
+    assert len(seen_touching) >= 6 and np.mean(seen_touching) >= 0.75, seen_touching
