@@ -380,11 +380,15 @@ def run_daemon(cfg: RobotConfig) -> int:
     finally:
         t0 = time.monotonic()
         daemon.close()
+        matcher = daemon.core.scan_match
         log.info(
-            "onboard event=stopped robot_id=%s close_s=%.3f cycles=%d",
+            "onboard event=stopped robot_id=%s close_s=%.3f cycles=%d scan_matches=%d "
+            "scan_matches_refused=%d",
             daemon.robot_id,
             time.monotonic() - t0,
             daemon.cycles,
+            matcher.accepted,
+            matcher.rejected,
         )
         for s, handler in previous.items():
             signal.signal(s, handler)

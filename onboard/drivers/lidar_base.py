@@ -42,7 +42,7 @@ class LidarDriver(ABC):
         self._next_retry = 0.0
         self._pending: deque[LaserScan] = deque()
         lo, hi = cfg.range_limits
-        self._assembler = RevolutionAssembler(cfg.beams, lo, hi)
+        self._assembler = RevolutionAssembler(cfg.beams, lo, hi, start_angle=cfg.angle_offset)
         self._reset_parser()
 
     # -- what a protocol module writes ------------------------------------------------------------------

@@ -1,10 +1,16 @@
-"""Assemble lidar samples into one LaserScan per revolution on a fixed angle grid. Pure: the caller passes
-`now`.
+"""Assemble lidar samples into one LaserScan per revolution, its beams in the order they were measured.
+Pure: the caller passes `now`.
 
 Both supported lidar families turn clockwise seen from above and report angles in degrees clockwise from their
 zero mark (Slamtec protocol spec, LDROBOT LD06/LD19 manuals); the drivers convert to REP-103
-(counter-clockwise
-radians) before calling `push`.
+(counter-clockwise radians) before calling `push`. A revolution runs from the zero mark clockwise, so the
+scan's beam k lies at `angle_min` (the zero mark) + k * `angle_increment` (negative: clockwise) and was
+measured about k * `time_increment` after `stamp` (the revolution's first sample), which is what LaserScan's
+fields mean (ROS's convention) and what the onboard core's per-beam motion correction reads. Binned from -pi
+counter-clockwise instead, as before, the beams' times were wrong by up to a revolution (0.1 s): a robot
+turning at 1 rad/s saw its scan turned by up to 6 degrees, and the lidar heading correction, matching such
+scans, turned the odometry the wrong way (SIL, crowd: heading error 24 degrees after 20 s, 16 without the
+correction).
 """
 
 from __future__ import annotations
@@ -19,14 +25,23 @@ TWO_PI = 2.0 * math.pi
 
 
 class RevolutionAssembler:
-    """Bins samples into `beams` cells starting at -pi; a bin keeps its nearest return; empty bins are inf."""
+    """Bins samples into `beams` cells clockwise from `start_angle` (the zero mark, REP-103 rad); a bin keeps
+    its nearest return; empty bins are inf."""
 
-    def __init__(self, beams: int, range_min: float, range_max: float, frame_id: str = "laser"):
+    def __init__(
+        self,
+        beams: int,
+        range_min: float,
+        range_max: float,
+        start_angle: float = 0.0,
+        frame_id: str = "laser",
+    ):
         self.beams = beams
         self.range_min = range_min
         self.range_max = range_max
+        self.start_angle = start_angle
         self.frame_id = frame_id
-        self.increment = TWO_PI / beams
+        self.increment = TWO_PI / beams  # the bins' spacing; the scan's angle_increment is its negative
         self._ranges = np.full(beams, np.inf, dtype=np.float32)
         self._stamp: float | None = None
         self._last_scan_time = 0.1
@@ -47,8 +62,8 @@ class RevolutionAssembler:
                     self._last_scan_time = scan_time
                 scan = LaserScan(
                     stamp=self._stamp,
-                    angle_min=-math.pi,
-                    angle_increment=self.increment,
+                    angle_min=self.start_angle,
+                    angle_increment=-self.increment,
                     range_min=self.range_min,
                     range_max=self.range_max,
                     ranges=self._ranges,
@@ -64,7 +79,7 @@ class RevolutionAssembler:
         self._count += 1
         if not (self.range_min <= distance <= self.range_max):
             return scan
-        i = int(round(((angle + math.pi) % TWO_PI) / self.increment)) % self.beams
+        i = int(round(((self.start_angle - angle) % TWO_PI) / self.increment)) % self.beams
         if distance < self._ranges[i]:
             self._ranges[i] = distance
         return scan

@@ -3,8 +3,10 @@
 onboard.drivers: its CRC is the bitwise form of polynomial 0x4D, the driver's is table-driven.
 
 `ranges_fn(angles, now) -> ranges` as for the RPLIDAR emulator: REP-103 angles (rad), metres, inf for no
-return;
-called once per revolution.
+return; called once per packet (12 samples, 2.7 ms), so that each sample shows the world as it is when the
+sample is sent, as a turning lidar's do. Called once per revolution, as before, a whole revolution showed the
+world of its first sample, and the driver's per-beam times (each beam when it was measured) were wrong by up
+to a revolution.
 """
 
 from __future__ import annotations
@@ -56,21 +58,16 @@ class Ld06Emulator(PtyDevice):
         self.packets = 0
         self._t0: float | None = None
         self._sample = 0
-        self._rev_index = -1
-        self._rev_ranges = np.zeros(0)
 
     def on_plug(self) -> None:
         self._t0 = None
         self._sample = 0
-        self._rev_index = -1
 
-    def _range_of(self, k: int, now: float) -> tuple[float, float]:
-        rev, i = divmod(k, self.samples_per_rev)
-        if rev != self._rev_index:
-            self._rev_index = rev
-            cw_deg = np.arange(self.samples_per_rev) * (360.0 / self.samples_per_rev)
-            self._rev_ranges = np.asarray(self.ranges_fn(np.radians(-cw_deg), now), dtype=np.float64)
-        return i * 360.0 / self.samples_per_rev, float(self._rev_ranges[i])
+    def _packet(self, first: int, now: float) -> tuple[list[float], list[float]]:
+        """Samples first .. first + POINTS - 1: clockwise angles (deg), and ranges (m) as the world is now."""
+        cw_deg = (np.arange(first, first + POINTS) % self.samples_per_rev) * (360.0 / self.samples_per_rev)
+        ranges = np.asarray(self.ranges_fn(np.radians(-cw_deg), now), dtype=np.float64)
+        return cw_deg.tolist(), ranges.tolist()
 
     def on_tick(self, now: float) -> None:
         if self._t0 is None:
@@ -80,11 +77,8 @@ class Ld06Emulator(PtyDevice):
             return
         out = bytearray()
         while (self._sample + POINTS) / SAMPLE_RATE <= now - self._t0:
-            angles, dists = [], []
-            for k in range(self._sample, self._sample + POINTS):
-                a, r = self._range_of(k, now)
-                angles.append(a)
-                dists.append(int(round(r * 1000)) if math.isfinite(r) and 0 < r <= self.max_range else 0)
+            angles, ranges = self._packet(self._sample, now)
+            dists = [round(r * 1000) if math.isfinite(r) and 0 < r <= self.max_range else 0 for r in ranges]
             out += packet_bytes(
                 int(round(360 * self.rev_hz)),
                 angles,

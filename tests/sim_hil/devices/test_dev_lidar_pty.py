@@ -15,18 +15,29 @@ from sim_hil.devices.rplidar_emulator import RplidarEmulator
 
 class World:
     """A room whose shape changes every revolution, so each scan can be matched to the revolution it came
-    from."""
+    from. An emulator asks for a whole revolution at once (RPLIDAR) or a packet at a time (LD06, whose packets
+    may straddle the zero mark): a new revolution begins wherever the clockwise angle wraps past 360."""
 
     def __init__(self):
         self.revolutions: list[tuple[np.ndarray, np.ndarray]] = []
+        self._last_cw = math.inf
 
     def __call__(self, angles, now):
-        c = len(self.revolutions)
-        ranges = 1.0 + 0.5 * np.sin(3 * angles + 0.7 * c) + 0.2 * np.cos(angles)
+        angles = np.asarray(angles, dtype=np.float64)
+        cw = np.degrees(-angles) % 360.0
+        wraps = np.diff(np.concatenate([[self._last_cw], cw])) < 0  # sample i starts a revolution
+        self._last_cw = float(cw[-1])
+        rev = len(self.revolutions) - 1 + np.cumsum(wraps)
+        ranges = 1.0 + 0.5 * np.sin(3 * angles + 0.7 * rev) + 0.2 * np.cos(angles)
         ranges[(np.degrees(angles) % 360 > 100) & (np.degrees(angles) % 360 < 110)] = (
             np.inf
         )  # an open doorway
-        self.revolutions.append((angles.copy(), ranges))
+        for c in np.unique(rev):
+            mine = rev == c
+            if c == len(self.revolutions):
+                self.revolutions.append((np.zeros(0), np.zeros(0)))
+            a, r = self.revolutions[c]
+            self.revolutions[c] = (np.concatenate([a, angles[mine]]), np.concatenate([r, ranges[mine]]))
         return ranges
 
 
@@ -39,7 +50,7 @@ def expected_scan(angles, ranges, beams, angle_q, range_q, lo, hi):
     r = np.where((r >= lo) & (r <= hi), r, np.inf)
     inc = 2 * math.pi / beams
     out = np.full(beams, np.inf)
-    idx = np.round(((ccw + math.pi) % (2 * math.pi)) / inc).astype(int) % beams
+    idx = np.round(((-ccw) % (2 * math.pi)) / inc).astype(int) % beams  # clockwise from the zero mark
     np.minimum.at(out, idx, r)
     return out
 
@@ -168,3 +179,27 @@ def test_a_stalled_lidar_is_reported_and_picked_up_after_it_recovers():
         assert d.status == "disconnected" and "no data" in d.last_error
         scans = read_scans(d, 2)
     assert scans and all(match(s, world, **RP_Q) is not None for s in scans)
+
+
+def test_ld06_beams_carry_the_time_they_were_measured():
+    """Every range tells when the emulator sent it (1 m + 1 m per second since the start): beam k of each scan
+    was measured at stamp + k * time_increment, to within a few packets. Binned from -pi counter-clockwise,
+    as before, the clockwise sweep's beams were up to a revolution (0.1 s) off that time."""
+    t0 = time.monotonic()
+
+    def clock_world(angles, now):
+        return np.full(len(angles), 1.0 + (now - t0))
+
+    with (
+        Ld06Emulator(clock_world) as emu,
+        LdLidarDriver(LidarDriverConfig(model="ld06", port=emu.path, beams=450), clock=time.monotonic) as d,
+    ):
+        scans = read_scans(d, 4)
+    assert len(scans) == 4
+    for scan in scans:
+        assert scan.angle_increment < 0 and scan.time_increment > 0  # clockwise, in measurement order
+        r = np.asarray(scan.ranges, dtype=np.float64)
+        k = np.flatnonzero(np.isfinite(r))
+        assert len(k) > 400
+        late = scan.stamp + scan.time_increment * k - (t0 + r[k] - 1.0)  # the driver's time - the send time
+        assert np.abs(late).max() < 0.02, np.abs(late).max()
