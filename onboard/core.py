@@ -291,7 +291,7 @@ class OnboardCore:
         p_fleet = np.array([ft.x + ft.vx * (t - ft.stamp), ft.y + ft.vy * (t - ft.stamp)])
         z = inv.apply(p_fleet)[0]
         r = rot @ np.asarray(ft.covariance)[:2, :2] @ rot.T * self.cfg.fleet_target_scale
-        self.tracker.update_external(z, r, t)
+        self.tracker.update_external(z, r, t, measured=ft.status is TargetStatus.TRACKING)
 
     def _plan_input(
         self, goal_odom: np.ndarray | None, pose: np.ndarray

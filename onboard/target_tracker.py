@@ -261,17 +261,17 @@ def robust_circle(
 
 
 def split_circles(
-    points: np.ndarray, radius: float, start: np.ndarray, sensor: np.ndarray, tol: float, rounds: int = 2
+    points: np.ndarray, radius: float, first: np.ndarray, sensor: np.ndarray, tol: float, rounds: int = 1
 ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The bodies of known radius in one merged segment, as [(centre, arc points)]: the circle nearest
-    `start` (the track's prediction, `robust_circle`) and, when at least 3 points lie off it, a second one
+    """The bodies of known radius in one merged segment, as [(centre, arc points)], from `first`, the circle
+    `robust_circle` fitted from the track's prediction: when at least 3 points lie off it, a second circle is
     fitted to those (started a radius beyond their mean, seen from `sensor`); then each point goes to the
     circle it lies nearer and each circle is refitted on its own points, `rounds` times. A person touching
-    the target shows as one segment; a single circle fitted to it takes the contact's points of the other
-    body into its arc and fails the shape checks though its centre is right (fast fleet, crowd seed 37: the
-    centre 1-3 cm off, fit RMS 2.7 cm, radius 0.30 m), the target's track coasts, and the other body's
-    track takes the target when they part. An arc is the points within `tol` of its circle."""
-    first, _ = robust_circle(points, radius, start, tol)
+    the target shows as one segment; the single circle takes the contact's points of the other body into its
+    arc and fails the shape checks though its centre is right (fast fleet, crowd seed 37: the centre 1-3 cm
+    off, fit RMS 2.7 cm, radius 0.30 m), the target's track coasts, and the other body's track takes the
+    target when they part. An arc is the points within `tol` of its circle; without a second circle, the
+    first alone."""
     centres = [first]
     off = np.abs(np.hypot(*(points - first).T) - radius) > tol
     if off.sum() >= 3:
@@ -492,26 +492,45 @@ class TargetTracker:
         if pred is not None:
             for i in np.flatnonzero(~fitted & (near <= reach)):
                 pts = xy[arcs.starts[i] : arcs.starts[i] + arcs.counts[i]]
-                split = split_circles(pts, c.target_radius, pred, sensor, 3.0 * c.measurement_std)
-                for j, (centre, arc) in enumerate(split):
-                    if len(arc) < max(3, c.min_points):
-                        continue
-                    rms = fit_rms(arc, centre, c.target_radius)
-                    if rms > c.max_fit_rms:
-                        continue
-                    radius_fits = (len(arc) >= 6 or strict) and (
-                        abs(free_radius(arc, centre) - c.target_radius) <= c.radius_tolerance
-                    )
-                    if len(arc) >= 6 and not radius_fits:
-                        continue
-                    found[(int(i), j)] = centre
-                    shaped[(int(i), j)] = strict and radius_fits and rms <= c.coast_fit_rms
+                tol = 3.0 * c.measurement_std
+                centre, _ = robust_circle(pts, c.target_radius, pred, tol)
+                arc = pts[np.abs(np.hypot(*(pts - centre).T) - c.target_radius) <= tol]
+                one = self._arc_shape(arc, centre, strict)
+                # another body in the segment (returns off the circle spanning a body's width at most, not a
+                # wall's), or the one circle failed: split it
+                rest = pts[np.abs(np.hypot(*(pts - centre).T) - c.target_radius) > tol]
+                body = len(rest) >= c.min_points and float(np.hypot(*(rest[-1] - rest[0]))) <= c.max_width
+                if one is None or body:
+                    pieces = split_circles(pts, c.target_radius, centre, sensor, tol)
+                    shapes = [self._arc_shape(a, x, strict) for x, a in pieces]
+                else:
+                    pieces, shapes = [(centre, arc)], [one]
+                for j, ((centre, _), shape) in enumerate(zip(pieces, shapes, strict=True)):
+                    if shape is not None:
+                        found[(int(i), j)] = centre
+                        shaped[(int(i), j)] = shape
         order = sorted(found)
         centres, groups = _one_per_body(np.array([found[i] for i in order]).reshape(-1, 2), c.target_radius)
         good = np.zeros(len(centres), dtype=bool)
         for i, g in zip(order, groups, strict=True):
             good[g] |= shaped.get(i, False)
         return centres, good
+
+    def _arc_shape(self, arc: np.ndarray, centre: np.ndarray, strict: bool) -> bool | None:
+        """A retried arc's checks: None when it is not the target's shape (too few returns, fit RMS above
+        max_fit_rms, or 6+ returns whose radius is off); else whether it passes the strict check."""
+        c = self.cfg
+        if len(arc) < max(3, c.min_points):
+            return None
+        rms = fit_rms(arc, centre, c.target_radius)
+        if rms > c.max_fit_rms:
+            return None
+        radius_fits = (len(arc) >= 6 or strict) and (
+            abs(free_radius(arc, centre) - c.target_radius) <= c.radius_tolerance
+        )
+        if len(arc) >= 6 and not radius_fits:
+            return None
+        return strict and radius_fits and rms <= c.coast_fit_rms
 
     def _occluders(self, cands: np.ndarray, sensor: np.ndarray) -> np.ndarray:
         """(M,) True for candidates standing between the sensor and the predicted target, covering it: the
@@ -599,17 +618,20 @@ class TargetTracker:
         self.distractors.prune(stamp, apart if seen else None)
         return self.estimate(stamp)
 
-    def update_external(self, z: np.ndarray, r: np.ndarray, stamp: float) -> bool:
+    def update_external(self, z: np.ndarray, r: np.ndarray, stamp: float, measured: bool = True) -> bool:
         """A position measurement from elsewhere (the fleet's fused estimate, a beacon), odom frame, with its
-        2x2 covariance. Gated like a lidar measurement; when no track exists (or it is LOST) it seeds the
-        designation hint, which takes a body only within redesignate_margin plus the gate of `r` from `z`:
-        the fleet's estimate of a tracked target lies within centimetres of it, and a body 0.5-1 m from it
-        is someone else (module docstring). Returns whether it was applied."""
+        2x2 covariance. Gated like a lidar measurement; when no track exists (or it is LOST) and the estimate
+        is `measured` (not a prediction: the fleet's TRACKING), it seeds the designation hint, which takes a
+        body only within redesignate_margin plus the gate of `r` from `z`: the fleet's estimate of a tracked
+        target lies within centimetres of it, and a body 0.5-1 m from it is someone else (module docstring).
+        Returns whether it was applied."""
         z = np.asarray(z, dtype=np.float64).reshape(2)
         r = np.asarray(r, dtype=np.float64).reshape(2, 2)
         if not (np.isfinite(z).all() and np.isfinite(r).all()):
             return False
         if self.kf is None or self.status(stamp) is TargetStatus.LOST:
+            if not measured:
+                return False
             spread = math.sqrt(self.cfg.gate_chi2 * max(float(np.linalg.eigvalsh(0.5 * (r + r.T))[-1]), 0.0))
             self.designate(z, keep_distractors=True, radius=self.cfg.redesignate_margin + spread)
             return False

@@ -262,6 +262,10 @@ def test_a_redesignation_on_a_precise_fleet_estimate_takes_no_body_far_from_it()
         assert trk.step([arc([3.0, 0.7])], SENSOR, 0.1 * k) is None
     est = trk.step([arc([3.0, 0.7]), arc([3.05, 0.05])], SENSOR, 0.5)
     assert est.status is TargetStatus.TRACKING and np.hypot(est.x - 3.05, est.y - 0.05) < 0.05
+    # a predicted estimate (the fleet's OCCLUDED) seeds nothing: no robot measured the target there
+    guess = TargetTracker(CFG)
+    guess.update_external(np.array([3.0, 0.0]), np.eye(2) * 0.03**2, 0.0, measured=False)
+    assert guess.step([arc([3.05, 0.05])], SENSOR, 0.1) is None
     # an operator's hint is rough: it takes the nearest body within designate_radius (1 m)
     rough = TargetTracker(CFG)
     rough.designate(np.array([3.0, 0.0]))
