@@ -9,11 +9,11 @@ LOST, and the coordinator keeps planning around the fused estimate (the plan's t
 a search plan; `event=search_begin` / `search_end` / `search_timeout` in the log) until the target has gone
 unseen for `search_timeout`; then it publishes no plan, as it does for a track never seen. The estimate goes
 on being predicted by the fusion's constant-velocity model (its covariance growing), not held: a person who
-walks behind a wall mostly walks on, the robots' own trackers coast with the same model, and the estimate is
-the prior each robot's tracker re-designates on (onboard.core), within its `designate_radius` (1 m): held at
-the spot where the track went LOST, it falls that far behind a person walking at 0.35 m/s within 3 s. The
-formation around the estimate puts the robots where the potential field's visibility term wants them: with a
-clear line to the predicted target, round the occluder.
+walks behind a wall mostly walks on, and the robots' own trackers coast with the same model; held at the
+spot where the track went LOST, it would fall 1 m behind a person walking at 0.35 m/s within 3 s. (A robot
+re-designates only on a TRACKING estimate, within a reach bounded by its covariance: onboard.target_tracker.)
+The formation around the estimate puts the robots where the potential field's visibility term wants them:
+with a clear line to the predicted target, round the occluder.
 """
 
 from __future__ import annotations

@@ -274,11 +274,12 @@ class OnboardCore:
         return self.tracker.estimate(now)
 
     def _fleet_target_usable(self, status: TargetStatus, now: float) -> bool:
-        """A tracked or occluded fleet estimate always; a search plan's (LOST: no robot sees the target,
-        fleet.core) only into a track that still coasts. On a lost track it would re-designate, and a
-        designation takes the nearest target-sized body within designate_radius of it: while the target is
-        hidden, that is another robot of the formation around the estimate (seen in the fast fleet). The
-        lost track coasts on instead, and its gate takes the target where it comes out."""
+        """A tracked or occluded fleet estimate always (an occluded one corrects a track, and re-designates
+        none: `TargetTracker.update_external`); a search plan's (LOST: no robot sees the target, fleet.core)
+        only into a track that still coasts. On a lost track it would re-designate, and a designation takes
+        the nearest target-sized body near it: while the target is hidden, that is another robot of the
+        formation around the estimate (seen in the fast fleet). The lost track coasts on instead, and its
+        gate takes the target where it comes out."""
         if status in (TargetStatus.TRACKING, TargetStatus.OCCLUDED):
             return True
         return status is TargetStatus.LOST and self.tracker.status(now) is TargetStatus.OCCLUDED

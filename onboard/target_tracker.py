@@ -261,7 +261,7 @@ def robust_circle(
 
 
 def split_circles(
-    points: np.ndarray, radius: float, first: np.ndarray, sensor: np.ndarray, tol: float, rounds: int = 1
+    points: np.ndarray, radius: float, first: np.ndarray, sensor: np.ndarray, tol: float, rounds: int = 0
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """The bodies of known radius in one merged segment, as [(centre, arc points)], from `first`, the circle
     `robust_circle` fitted from the track's prediction: when at least 3 points lie off it, a second circle is
