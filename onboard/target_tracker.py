@@ -48,7 +48,9 @@ it, never more than designate_radius (1 m, the reach of an operator's rough hint
 at most 0.30 m from the estimate, the 59 that took someone else 0.13-1.0 m (median 0.74 m), while the
 estimate itself lay within 0.13 m of the true target: the robot could not see the target, and took a
 pedestrian beside it. Those wrong designations began the wrong tracks of 26 of the 28 episodes that had
-one; with the bounded reach, 2 episodes had a wrong track (both begun by a coasting track taking a passer-by).
+one; with the bounded reach, 2 episodes had a wrong track (both begun by a coasting track taking a passer-by:
+the likelihood costs and `split_circles` above); with all three, 0-2 (docs/evaluation.md, fifth look). Only a
+measured (TRACKING) fleet estimate re-designates: an OCCLUDED one is a prediction.
 """
 
 from __future__ import annotations
@@ -261,7 +263,7 @@ def robust_circle(
 
 
 def split_circles(
-    points: np.ndarray, radius: float, first: np.ndarray, sensor: np.ndarray, tol: float, rounds: int = 0
+    points: np.ndarray, radius: float, first: np.ndarray, sensor: np.ndarray, tol: float, rounds: int = 1
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """The bodies of known radius in one merged segment, as [(centre, arc points)], from `first`, the circle
     `robust_circle` fitted from the track's prediction: when at least 3 points lie off it, a second circle is
@@ -497,10 +499,11 @@ class TargetTracker:
                 arc = pts[np.abs(np.hypot(*(pts - centre).T) - c.target_radius) <= tol]
                 one = self._arc_shape(arc, centre, strict)
                 # another body in the segment (returns off the circle spanning a body's width at most, not a
-                # wall's), or the one circle failed: split it
+                # wall's): split it (a wall beside the target is left to the one circle, as the split would
+                # find nothing there; the onboard bench splits in 34 of 2000 cycles)
                 rest = pts[np.abs(np.hypot(*(pts - centre).T) - c.target_radius) > tol]
                 body = len(rest) >= c.min_points and float(np.hypot(*(rest[-1] - rest[0]))) <= c.max_width
-                if one is None or body:
+                if body:
                     pieces = split_circles(pts, c.target_radius, centre, sensor, tol)
                     shapes = [self._arc_shape(a, x, strict) for x, a in pieces]
                 else:
