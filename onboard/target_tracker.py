@@ -496,19 +496,18 @@ class TargetTracker:
                 pts = xy[arcs.starts[i] : arcs.starts[i] + arcs.counts[i]]
                 tol = 3.0 * c.measurement_std
                 centre, _ = robust_circle(pts, c.target_radius, pred, tol)
-                arc = pts[np.abs(np.hypot(*(pts - centre).T) - c.target_radius) <= tol]
-                one = self._arc_shape(arc, centre, strict)
+                on = np.abs(np.hypot(*(pts - centre).T) - c.target_radius) <= tol
                 # another body in the segment (returns off the circle spanning a body's width at most, not a
                 # wall's): split it (a wall beside the target is left to the one circle, as the split would
                 # find nothing there; the onboard bench splits in 34 of 2000 cycles)
-                rest = pts[np.abs(np.hypot(*(pts - centre).T) - c.target_radius) > tol]
+                rest = pts[~on]
                 body = len(rest) >= c.min_points and float(np.hypot(*(rest[-1] - rest[0]))) <= c.max_width
                 if body:
                     pieces = split_circles(pts, c.target_radius, centre, sensor, tol)
-                    shapes = [self._arc_shape(a, x, strict) for x, a in pieces]
                 else:
-                    pieces, shapes = [(centre, arc)], [one]
-                for j, ((centre, _), shape) in enumerate(zip(pieces, shapes, strict=True)):
+                    pieces = [(centre, pts[on])]
+                for j, (centre, arc) in enumerate(pieces):
+                    shape = self._arc_shape(arc, centre, strict)
                     if shape is not None:
                         found[(int(i), j)] = centre
                         shaped[(int(i), j)] = shape
