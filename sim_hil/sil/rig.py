@@ -133,7 +133,7 @@ class WheelGeometry:
 
 class ScanSource:
     """The newest world scan of one robot (laser frame, the world's beam grid), read by the lidar emulator's
-    thread at the start of each revolution."""
+    thread for each packet it sends."""
 
     def __init__(self, angle_min: float, angle_increment: float, beams: int) -> None:
         self.angle_min = angle_min
