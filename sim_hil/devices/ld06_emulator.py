@@ -55,6 +55,9 @@ class Ld06Emulator(PtyDevice):
         self.rev_hz = rev_hz
         self.max_range = max_range
         self.samples_per_rev = int(round(SAMPLE_RATE / rev_hz))
+        # one revolution's sample angles, twice over so that a packet across the zero mark is one slice
+        cw = np.arange(2 * self.samples_per_rev) % self.samples_per_rev * (360.0 / self.samples_per_rev)
+        self._cw_deg, self._ccw_rad = cw.tolist(), np.radians(-cw)
         self.packets = 0
         self._t0: float | None = None
         self._sample = 0
@@ -65,9 +68,9 @@ class Ld06Emulator(PtyDevice):
 
     def _packet(self, first: int, now: float) -> tuple[list[float], list[float]]:
         """Samples first .. first + POINTS - 1: clockwise angles (deg), and ranges (m) as the world is now."""
-        cw_deg = (np.arange(first, first + POINTS) % self.samples_per_rev) * (360.0 / self.samples_per_rev)
-        ranges = np.asarray(self.ranges_fn(np.radians(-cw_deg), now), dtype=np.float64)
-        return cw_deg.tolist(), ranges.tolist()
+        k = first % self.samples_per_rev
+        ranges = self.ranges_fn(self._ccw_rad[k : k + POINTS], now)
+        return self._cw_deg[k : k + POINTS], np.asarray(ranges, dtype=np.float64).tolist()
 
     def on_tick(self, now: float) -> None:
         if self._t0 is None:
