@@ -57,8 +57,12 @@ def assign(robots: np.ndarray, points: np.ndarray, bonus: np.ndarray | None = No
 
 
 def uncross(robots: np.ndarray, points: np.ndarray, assignment: np.ndarray, tol: float = 1e-9) -> np.ndarray:
-    """Swap the goals of pairs of robots whose straight paths cross, most-shortening swap first, until none
-    cross. Each swap shortens the total path (triangle inequality), so this ends."""
+    """Remove crossing paths, one swap of two robots' goals at a time, until none cross:
+    - first a swap that costs no squared distance and leaves fewer crossings: where the minimum-squared
+      assignment is not unique (robots or points in symmetric places), linear_sum_assignment may return a
+      crossing optimum beside one that does not cross (hypothesis found one);
+    - else the crossing pair whose swap shortens the total path most (each such swap shortens it, by the
+      triangle inequality), which may cost squared distance."""
     out = assignment.copy()
     who = np.flatnonzero(out >= 0)
     i, j = np.triu_indices(len(who), k=1)
@@ -68,14 +72,30 @@ def uncross(robots: np.ndarray, points: np.ndarray, assignment: np.ndarray, tol:
         crossing = segments_cross(a0, a1, b0, b1)
         if not crossing.any():
             break
-        gain = (np.linalg.norm(a1 - a0, axis=1) + np.linalg.norm(b1 - b0, axis=1)
-                - np.linalg.norm(b1 - a0, axis=1) - np.linalg.norm(a1 - b0, axis=1))
-        gain = np.where(crossing, gain, -np.inf)
-        k = int(np.argmax(gain))
-        if gain[k] < -tol:
-            break
+        k = _free_uncrossing_swap(robots, points, out, i, j, int(crossing.sum()), tol)
+        if k is None:
+            gain = (np.linalg.norm(a1 - a0, axis=1) + np.linalg.norm(b1 - b0, axis=1)
+                    - np.linalg.norm(b1 - a0, axis=1) - np.linalg.norm(a1 - b0, axis=1))
+            gain = np.where(crossing, gain, -np.inf)
+            k = int(np.argmax(gain))
+            if gain[k] < -tol:
+                break
         out[i[k]], out[j[k]] = out[j[k]], out[i[k]]
     return out
+
+
+def _free_uncrossing_swap(robots, points, out, i, j, crossings: int, tol: float) -> int | None:
+    """The pair (index into i, j) whose swap keeps the squared total (it changes by 2 (a1 - b1).(a0 - b0))
+    and leaves the fewest crossings, if fewer than `crossings`; None if there is none."""
+    change = 2.0 * ((points[out[i]] - points[out[j]]) * (robots[i] - robots[j])).sum(axis=1)
+    best, fewest = None, crossings
+    for k in np.flatnonzero(np.abs(change) <= tol):
+        trial = out.copy()
+        trial[i[k]], trial[j[k]] = trial[j[k]], trial[i[k]]
+        n = int(segments_cross(robots[i], points[trial[i]], robots[j], points[trial[j]]).sum())
+        if n < fewest:
+            best, fewest = int(k), n
+    return best
 
 
 def segments_cross(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray:

@@ -37,14 +37,29 @@ def test_no_two_paths_cross_when_swapping_them_would_cost_no_more(data):
 
 @settings(max_examples=100, deadline=None)
 @given(point_sets)
-def test_without_a_bonus_the_total_squared_distance_is_the_smallest_possible_unless_paths_crossed(data):
+def test_without_a_bonus_a_unique_minimum_of_the_squared_distance_that_crosses_no_paths_is_taken(data):
     robots, points, _ = (np.array(d, dtype=float) for d in data)
     which = assign(robots, points)
-    best = min((np.array(p) for p in itertools.permutations(range(len(robots)))),
-               key=lambda p: squared_length(robots, points, p))
+    perms = sorted((squared_length(robots, points, np.array(p)), p)
+                   for p in itertools.permutations(range(len(robots))))
+    (least, best), (second, _) = perms[0], perms[1]
+    best = np.array(best)
     i, j = np.triu_indices(len(robots), k=1)
-    if not segments_cross(robots[i], points[best[i]], robots[j], points[best[j]]).any():
-        assert squared_length(robots, points, which) <= squared_length(robots, points, best) + 1e-9
+    # Where the minimum is not unique, a crossing optimum may take two swaps to leave: see the test below.
+    crossed = segments_cross(robots[i], points[best[i]], robots[j], points[best[j]]).any()
+    if second > least + 1e-6 and not crossed:
+        assert squared_length(robots, points, which) <= least + 1e-9
+
+
+def test_of_two_squared_minima_the_one_without_crossing_paths_is_taken():
+    # Found by hypothesis: linear_sum_assignment returns the optimum (0, 3, 1, 2), whose paths from robots 2
+    # and 3 cross; swapping those two costs 0.5 m^2, swapping robots 1 and 2 (0, 1, 3, 2) costs nothing.
+    robots = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 0.0], [0.5, 0.25]])
+    points = np.array([[0.0, 0.0], [0.0, 1.0], [0.0, 2.0], [0.0, 0.0]])
+    which = assign(robots, points)
+    assert squared_length(robots, points, which) == 5.3125
+    i, j = np.triu_indices(4, k=1)
+    assert not segments_cross(robots[i], points[which[i]], robots[j], points[which[j]]).any()
 
 
 def test_crossing_paths_from_a_slot_bonus_are_uncrossed():
