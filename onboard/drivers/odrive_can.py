@@ -66,6 +66,7 @@ class OdriveCanMotors:
         self.malformed = 0
         self._armed_at = 0.0
         self._opened_at = 0.0
+        self._polled_at = 0.0  # time.monotonic() of the previous liveness check, for the heartbeat_lost log
         self._next_retry = 0.0
         self._last_stamp = 0.0
 
@@ -293,10 +294,17 @@ class OdriveCanMotors:
 
     def _check_liveness(self) -> None:
         now = time.monotonic()
+        # a long gap since the previous check means this process, not the bus, fell behind
+        poll_gap, self._polled_at = now - self._polled_at, now
         for axis in (self.left, self.right):
             since = now - max(axis.last_heartbeat, self._opened_at)
-            if since > self.cfg.heartbeat_timeout:
-                self._fault(f"{axis.name}: heartbeat lost")
+            lost = f"{axis.name}: heartbeat lost"
+            if since > self.cfg.heartbeat_timeout and lost not in self.faults:
+                log.warning(
+                    "motors event=heartbeat_lost axis=%s since_s=%.3f poll_gap_s=%.3f",
+                    axis.name, since, poll_gap,
+                )
+                self._fault(lost)
             if (
                 self.armed
                 and axis.state != op.STATE_CLOSED_LOOP

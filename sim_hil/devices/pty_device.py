@@ -32,6 +32,9 @@ class PtyDevice:
         self._stall_until = 0.0
         self.bytes_sent = 0
         self.bytes_dropped = 0
+        # the longest wall time between two turns of the device's loop (ideally TICK_S): a starved thread
+        # (the process's GIL held elsewhere, or an overloaded host) shows here as late bytes would on a wire
+        self.max_tick_gap = 0.0
 
     # -- lifecycle ----------------------------------------------------------------------------------------
     def start(self) -> PtyDevice:
@@ -129,16 +132,20 @@ class PtyDevice:
             self.bytes_dropped += len(data) - n
 
     def _run(self) -> None:
+        last = time.monotonic()
         while self._running.is_set():
             master = self._master
             if master is None:
                 time.sleep(TICK_S)
+                last = time.monotonic()  # unplugged: not starved
                 continue
             try:
                 ready, _, _ = select.select([master], [], [], TICK_S)
             except (OSError, ValueError):
                 continue  # unplugged under our feet
             now = time.monotonic()
+            self.max_tick_gap = max(self.max_tick_gap, now - last)
+            last = now
             if ready:
                 try:
                     data = os.read(master, 4096)

@@ -38,6 +38,7 @@ from onboard.core import OnboardConfig
 from sim_hil.metrics import episode_metrics
 from sim_hil.scenarios import Scenario, load_scenario
 from sim_hil.sil.faults import Fault, FaultClock, fault_figures
+from sim_hil.sil.harness_gc import HarnessGc
 from sim_hil.sil.link_proxy import LinkProxy
 from sim_hil.sil.rig import RobotRig, ScanSource, WheelGeometry
 from sim_hil.sil.soak import memory_growth, rss_kb, tracebacks
@@ -269,6 +270,7 @@ class SilRun:
         self.mcap: Path | None = None
         self.started_at: float | None = None  # monotonic time the measured run began
         self.final_status: dict[str, dict | None] = {}
+        self.gc = HarnessGc()
 
     # -- setup -------------------------------------------------------------------------------------------
     def __enter__(self) -> SilRun:
@@ -283,6 +285,7 @@ class SilRun:
         self.close()
 
     def start(self) -> None:
+        self.gc.start()
         self._start_devices()
         host, port = self.coordinator_endpoint.removeprefix("tcp/").rsplit(":", 1)
         for rid in {f.robot for f in self.cfg.faults if f.kind == "link-cut"}:
@@ -580,6 +583,7 @@ class SilRun:
             "world_steps": self.runner.steps,
             "late_steps": self.runner.late_steps,
             "max_lateness_s": round(self.runner.max_lateness, 4),
+            "harness_stalls": self.harness_stalls(),
             "scenario": sc.name,
             "robots": len(self.ids),
             "seed": self.cfg.seed,
@@ -587,6 +591,20 @@ class SilRun:
             "run_dir": str(self.run_dir),
             "plot": str(png),
             "mcap": str(self.mcap) if self.mcap is not None and self.mcap.exists() else None,
+        }
+
+    def harness_stalls(self) -> dict[str, Any]:
+        """This process's garbage collector (objects frozen at the start, longest pause), and per robot the
+        longest its lidar and CAN emulator threads went without a turn (2 ms when not starved; an ODrive
+        sends a heartbeat every 100 ms and the robot declares it lost after 250 ms)."""
+        return {
+            "gc_frozen_objects": self.gc.frozen,
+            "gc_longest_pause_s": round(self.gc.longest_s, 4),
+            "gc_longest_full_s": round(self.gc.longest_full_s, 4),
+            "emulator_max_gap_s": {
+                rid: {"lidar": round(r.lidar.max_tick_gap, 4), "can": round(r.can.max_tick_gap, 4)}
+                for rid, r in zip(self.ids, self.rigs, strict=True)
+            },
         }
 
     def rss(self) -> dict[str, int | None]:
@@ -643,6 +661,7 @@ class SilRun:
         for rig in self.rigs:
             rig.stop()
         self.rigs = []
+        self.gc.stop()
 
 
 def run_sil(cfg: SilConfig, duration: float, progress=None) -> dict[str, Any]:

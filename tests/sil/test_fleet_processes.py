@@ -94,7 +94,9 @@ def test_two_robots_and_a_coordinator(tmp_path, fleet_cli):
         time.sleep(1.0)
         for i, rid in enumerate(sil.ids):
             held = wheel_commands(sil, i, t_hold)
-            assert held and all(c.turns_per_s == 0.0 for c in held), f"{rid} moved during the e-stop"
+            assert held and all(c.turns_per_s == 0.0 for c in held), (
+                f"{rid} moved during the e-stop or sent nothing: {held[:4]}; harness {sil.harness_stalls()}"
+            )
         out = fleet_cli(sil, "release")
         assert out.returncode == 0, out.stdout + out.stderr
         time.sleep(2.0)
@@ -131,6 +133,7 @@ def test_two_robots_and_a_coordinator(tmp_path, fleet_cli):
         print(f"killed robot left the plan after {gone_at - t_kill:.3f} s")
         assert gone_at - t_kill <= LEASE
 
+        print(f"harness stalls: {sil.harness_stalls()}")
         processes = sil.stop_processes()
         assert processes["r0"]["returncode"] == 0 and not processes["r0"]["killed"], processes
         assert processes["coordinator"]["returncode"] == 0, processes

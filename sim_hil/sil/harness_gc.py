@@ -1,0 +1,51 @@
+"""The harness's garbage collector, kept out of the emulators' way, and measured.
+
+A collection holds the GIL for as long as it takes to walk every tracked object. In a pytest process that has
+imported torch and run the suite's first 300 tests, that is 500,000 objects and 180-210 ms for a full
+(generation 2) collection on the 2-core development machine, idle; longer beside the fleet's processes.
+During it no emulator thread sends a byte, yet an emulated ODrive sends a heartbeat every 100 ms and the
+robot declares it lost after 250 ms: the SIL e-stop test failed in 2 of 3 fresh-clone CI runs with both axes'
+`heartbeat lost` and never alone, where the process holds a tenth of the objects.
+
+So a run first collects and then freezes (`gc.freeze`) what exists: later collections walk only what the run
+itself allocates. `stop()` gives the frozen objects back to the collector.
+"""
+
+from __future__ import annotations
+
+import gc
+import time
+
+
+class HarnessGc:
+    """While started: the world before the run frozen, and every collection's wall time measured."""
+
+    def __init__(self) -> None:
+        self.collections = 0
+        self.longest_s = 0.0
+        self.longest_full_s = 0.0
+        self.frozen = 0  # objects moved to the permanent generation at start
+        self._began = 0.0
+
+    def start(self) -> None:
+        if self._on_gc in gc.callbacks:
+            return
+        gc.collect()
+        gc.freeze()
+        self.frozen = gc.get_freeze_count()
+        gc.callbacks.append(self._on_gc)
+
+    def stop(self) -> None:
+        if self._on_gc in gc.callbacks:
+            gc.callbacks.remove(self._on_gc)
+            gc.unfreeze()
+
+    def _on_gc(self, phase: str, info: dict) -> None:
+        if phase == "start":
+            self._began = time.perf_counter()
+            return
+        took = time.perf_counter() - self._began
+        self.collections += 1
+        self.longest_s = max(self.longest_s, took)
+        if info.get("generation") == 2:
+            self.longest_full_s = max(self.longest_full_s, took)
