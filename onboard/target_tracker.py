@@ -644,9 +644,13 @@ class TargetTracker:
         return True
 
     def status(self, now: float) -> TargetStatus:
+        """TRACKING when the last scan saw the target. Not judged against the filter's time: the fleet's
+        estimate, stamped after the scan (a scan is stamped at its first beam, up to a revolution before it
+        is processed), moves the filter past the scan, and the track read OCCLUDED in more than half of the
+        SIL's reports while in plain view, so the coordinator fused half of the robots' measurements."""
         if self.kf is None:
             return TargetStatus.NONE
-        if self.last_seen >= self.t:
+        if self.last_seen >= self._scan_t:
             return TargetStatus.TRACKING
         return TargetStatus.OCCLUDED if now - self.last_seen <= self.cfg.lost_timeout else TargetStatus.LOST
 

@@ -118,6 +118,19 @@ def test_fleet_estimate_corrects_the_track_and_reseeds_a_lost_one():
     assert est.status is TargetStatus.TRACKING and abs(est.x - 5.1) < 0.05
 
 
+def test_a_fleet_estimate_stamped_after_the_scan_leaves_a_seen_target_tracking():
+    trk = TargetTracker(CFG)
+    trk.designate(np.array([2.0, 0.0]))
+    trk.step([arc([2.0, 0.0])], SENSOR, 0.0)
+    trk.step([arc([2.0, 0.0])], SENSOR, 0.1)
+    # the plan's estimate, made 60 ms after the scan's first beam, reaches the robot before the next scan
+    assert trk.update_external(np.array([2.0, 0.0]), np.eye(2) * 0.01, 0.16)
+    assert trk.status(0.17) is TargetStatus.TRACKING
+    assert trk.estimate(0.17).status is TargetStatus.TRACKING
+    trk.step([], SENSOR, 0.2)  # the next scan misses it
+    assert trk.status(0.2) is TargetStatus.OCCLUDED
+
+
 # --- in the simulated world ------------------------------------------------------------------------------
 
 
