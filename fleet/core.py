@@ -144,7 +144,7 @@ class FleetCore:
         self.seq += 1
         self.last = PlanSnapshot(target_pose, occupancy, state, points_t, robots_t, goals_t)
         return FormationPlan(now, self.seq, self.mode, target, tuple(r.robot_id for r in active),
-                             target_pose.apply(goals_t).reshape(-1, 2))
+                             target_pose.apply(goals_t).reshape(-1, 2), _positions_at(fresh, now))
 
     def _plannable(self, target: TargetEstimate, now: float) -> bool:
         """Tracked, occluded, or LOST and searched for: unseen for at most search_timeout."""
@@ -213,3 +213,13 @@ class FleetCore:
         points = np.concatenate([np.asarray(r.scan_points, dtype=np.float64).reshape(-1, 2) for r in new])
         self.map.add(max(r.stamp for r in new), points, robots, self.cfg.field.robot_radius,
                      target.position, self.cfg.field.target_radius)
+
+
+def _positions_at(reports: Sequence[RobotReport], now: float) -> np.ndarray:
+    """(K, 2) every reporting robot's position at `now`, fleet frame: its report carried forward at its
+    reported speed and heading (reports are at most `max_report_age` old)."""
+    out = np.empty((len(reports), 2))
+    for i, r in enumerate(reports):
+        ahead = r.v * max(0.0, now - r.stamp)
+        out[i] = (r.pose.x + ahead * math.cos(r.pose.theta), r.pose.y + ahead * math.sin(r.pose.theta))
+    return out

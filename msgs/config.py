@@ -81,6 +81,10 @@ def _check_range(key: str, meta: Any, value: Any) -> None:
 
 def from_mapping(cls: type[T], mapping: dict, prefix: str = "") -> T:
     """Build the dataclass `cls` from a parsed TOML table, validating every key."""
+    if not isinstance(mapping, dict):
+        # e.g. `[[robot]]` (an array of tables) where `[robot]` (one table) was meant
+        what = f"[{prefix}]" if prefix else "the document"
+        raise ConfigError(f"{what} must be a table, not {type(mapping).__name__}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(mapping) - set(fields))

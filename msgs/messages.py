@@ -121,7 +121,9 @@ class RobotReport:
 
 @dataclass(frozen=True, slots=True, eq=False)
 class FormationPlan:
-    """One goal per robot in the fleet frame. goals[i] belongs to robot_ids[i]."""
+    """One goal per robot in the fleet frame. goals[i] belongs to robot_ids[i]. robot_positions: where every
+    robot the coordinator hears from is at `stamp` (planned or not, in no particular order; its last report
+    carried forward): bodies a robot's tracker must not take for the target."""
 
     stamp: float
     seq: int
@@ -129,6 +131,7 @@ class FormationPlan:
     target: TargetEstimate
     robot_ids: tuple[str, ...]
     goals: np.ndarray  # (N, 2) float64
+    robot_positions: np.ndarray = field(default_factory=lambda: _empty(np.float64, (0, 2)))  # (K, 2)
 
     def goal_for(self, robot_id: str) -> np.ndarray | None:
         try:

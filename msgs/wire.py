@@ -30,7 +30,7 @@ from msgs.messages import (
 )
 
 MAGIC = b"SF"
-VERSION = 1
+VERSION = 2  # 2: FormationPlan.robot_positions
 HEADER = struct.Struct("<2sBBI")
 MAX_MESSAGE_BYTES = 1 << 20  # 1 MiB: a 100-robot plan or a 4096-beam scan fit many times over
 MAX_STRING_BYTES = 255
@@ -223,6 +223,7 @@ def _write_body(w: _Writer, m) -> None:
         for rid in m.robot_ids:
             w.string(rid)
         w.array(m.goals, "<f8", cols=2)
+        w.array(m.robot_positions, "<f8", cols=2)
     elif isinstance(m, FleetCommand):
         w.f64(m.stamp)
         w.u8(int(m.kind))
@@ -280,7 +281,8 @@ def _read_body(r: _Reader, kind: type):
         goals = r.array("<f8", "goals", cols=2)
         if len(goals) != n:
             raise DecodeError(f"FormationPlan: {len(goals)} goals for {n} robots")
-        return FormationPlan(stamp, seq, mode, target, ids, goals.reshape(n, 2))
+        positions = r.array("<f8", "robot_positions", cols=2)
+        return FormationPlan(stamp, seq, mode, target, ids, goals.reshape(n, 2), positions.reshape(-1, 2))
     if kind is FleetCommand:
         stamp = r.f64("stamp")
         cmd = r.enum(CommandKind, "kind")

@@ -171,6 +171,8 @@ class OnboardCore:
         self.scan_fleet: np.ndarray = np.zeros((0, 2), dtype=np.float32)
         self.odom_stamp: float | None = None
         self._fleet_target_stamp = -math.inf
+        # (plan stamp, (K, 2) odom frame): where the last plan put the fleet's robots, for the tracker
+        self._allies: tuple[float, np.ndarray | None] = (-math.inf, None)
         if len(cfg.target_hint) == 2:
             self.designate(np.array(cfg.target_hint))
 
@@ -262,7 +264,9 @@ class OnboardCore:
             ranges = np.where(np.isfinite(beams[:, 0]), np.asarray(scan.ranges, dtype=np.float64), np.inf)
             clusters = segment(ranges, beams, scan.angle_increment, self.cfg.clusters)
             sensor = self.history.pose_at(scan.stamp).compose(self.mount)
-            self.tracker.step(clusters, np.array([sensor.x, sensor.y]), scan.stamp)
+            stamp, allies = self._allies
+            fresh = abs(scan.stamp - stamp) <= self.cfg.fleet_target_timeout
+            self.tracker.step(clusters, np.array([sensor.x, sensor.y]), scan.stamp, allies if fresh else None)
         if (
             fleet_target is not None
             and fleet_target.stamp > self._fleet_target_stamp
@@ -349,6 +353,8 @@ class OnboardCore:
         stages.mark("perception")
         if plan is not None:
             self.goals.offer_plan(plan)
+            if len(plan.robot_positions):
+                self._allies = (plan.stamp, self.anchor.inverse().apply(plan.robot_positions))
         est = self._tracking(scan, beams, fleet_target, now)
         stages.mark("tracking")
         pose = self.history.at(now) if len(self.history) else np.zeros(3)

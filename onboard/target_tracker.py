@@ -136,6 +136,14 @@ class TrackerConfig:
         hi=1.0,
     )
     max_speed: float = param(2.0, "velocity estimates are clipped to this speed", "m/s", lo=0.1, hi=20.0)
+    ally_radius: float = param(
+        0.3,
+        "a body this close to where the plan says another robot is, is that robot: a coasting track or a "
+        "designation never takes it (the target's centre is at least 0.45 m from a robot's)",
+        "m",
+        lo=0.0,
+        hi=2.0,
+    )
     distractor_margin: float = param(
         1.0,
         "other target-sized objects are tracked this far beyond the reach of the target's gate",
@@ -548,8 +556,19 @@ class TargetTracker:
         across = np.abs(rel @ np.array([-u[1], u[0]]))
         return (along < dist - 2.0 * self.cfg.target_radius) & (across < 2.0 * self.cfg.target_radius)
 
-    def step(self, clusters: Sequence[Cluster], sensor: np.ndarray, stamp: float) -> TargetEstimate | None:
-        """One scan: clusters and the lidar position, both in the odom frame, at the scan's stamp."""
+    def _allies(self, cands: np.ndarray, allies: np.ndarray | None) -> np.ndarray:
+        """(C,) which candidates lie within ally_radius of a robot of the fleet."""
+        if allies is None or not len(allies) or not len(cands):
+            return np.zeros(len(cands), dtype=bool)
+        gap = cands[:, None, :] - np.asarray(allies, dtype=np.float64)[None, :, :]
+        return (np.hypot(gap[..., 0], gap[..., 1]) <= self.cfg.ally_radius).any(axis=1)
+
+    def step(
+        self, clusters: Sequence[Cluster], sensor: np.ndarray, stamp: float, allies: np.ndarray | None = None
+    ) -> TargetEstimate | None:
+        """One scan: clusters and the lidar position, both in the odom frame, at the scan's stamp. `allies`:
+        (K, 2) where the fleet's robots are (odom frame; the plan's robot_positions), or None: bodies that a
+        coasting track and a designation must not take (this robot's own lidar never sees its own body)."""
         sensor = np.asarray(sensor, dtype=np.float64)
         previous, self._scan_t = self._scan_t, stamp
         # coasting: the last scan did not see the target, and it has been unseen for longer than
@@ -557,6 +576,7 @@ class TargetTracker:
         unseen = stamp - self.last_seen
         coasting = self.kf is not None and self.last_seen < previous and unseen > self.cfg.coast_after
         cands, shaped = self._candidates(clusters, sensor, strict=coasting or self.kf is None)
+        ally = self._allies(cands, allies)
         self.last_distance2 = None
         if self.kf is None:
             if self.hint is not None and len(cands):
@@ -567,6 +587,7 @@ class TargetTracker:
                 dis.predict(stamp)
                 known = dis.coexisted & (dis.seen >= previous)
                 d[(dis.mahalanobis2(cands)[known] <= self.cfg.gate_chi2).any(axis=0)] = np.inf
+                d[ally] = np.inf
                 k = int(np.argmin(np.where(shaped & (d <= self.hint_radius), d - 1e3, d)))
                 if d[k] <= self.hint_radius:
                     self._start(cands[k], stamp)
@@ -593,7 +614,7 @@ class TargetTracker:
             comeback = dis.born_in_gate & ~dis.coexisted & (dis.shape >= 1)
             in_view = (dis.seen >= previous) & ~comeback
             rival = dis.coexisted & ~in_view & ~comeback
-            d2[~(shaped & np.isfinite(others[comeback | rival]).any(axis=0))] = np.inf
+            d2[~(shaped & np.isfinite(others[comeback | rival]).any(axis=0)) | ally] = np.inf
             tier = np.append(1, np.where(in_view, 0, np.where(rival, 1, 2)))
         else:
             tier = np.append(0, np.where(dis.coexisted, 0, 1))

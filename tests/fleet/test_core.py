@@ -1,5 +1,7 @@
 """FleetCore: reports in, one goal per robot out."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -84,6 +86,16 @@ def test_an_estopped_robot_gets_no_goal_and_is_avoided(scene):
     assert plan.robot_ids == ("a", "b")
     clear = FieldConfig().robot_radius + FieldConfig().safety_margin + 0.2
     assert (np.hypot(*(plan.goals - (-1.2, 0.0)).T) >= clear).all()
+
+
+def test_the_plan_says_where_every_reporting_robot_is_planned_or_not(scene):
+    core = FleetCore()
+    stopped = scene.reports(0.0, [(-1.2, 0.0)], np.zeros((0, 2)), WALK, mode=RobotMode.ESTOP, ids=["stuck"])
+    moving = scene.reports(0.0, [(-2.0, 1.0)], np.zeros((0, 2)), WALK, ids=["a"])
+    moving = [replace(moving[0], v=0.5)]  # heading 0: carried forward 0.05 m along +x by the plan's time
+    plan = core.step(stopped + moving, 0.1)
+    assert plan.robot_ids == ("a",)
+    np.testing.assert_allclose(plan.robot_positions, [[-1.95, 1.0], [-1.2, 0.0]], atol=1e-9)
 
 
 @pytest.mark.parametrize("mode", ["fixed", "single"])

@@ -56,7 +56,10 @@ def plans(draw):
     ids = tuple(draw(st.lists(ident, max_size=10)))
     goals = np.array(draw(arrays(len(ids), 2))).reshape(len(ids), 2)
     mode = draw(st.sampled_from(["potential", "fixed"]))
-    return FormationPlan(draw(fin), draw(st.integers(0, 2**32 - 1)), mode, draw(targets()), ids, goals)
+    k = draw(st.integers(0, 10))
+    positions = np.array(draw(arrays(k, 2))).reshape(k, 2)
+    return FormationPlan(draw(fin), draw(st.integers(0, 2**32 - 1)), mode, draw(targets()), ids, goals,
+                         positions)
 
 
 messages = st.one_of(

@@ -242,6 +242,28 @@ def test_the_target_coming_out_near_the_prediction_is_taken_back():
     assert est.status is TargetStatus.TRACKING and np.hypot(est.x - 3.3, est.y - 0.3) < 0.05
 
 
+def test_a_robot_of_the_fleet_where_the_hidden_target_should_be_is_not_taken():
+    # the SIL's occlusion test: a robot of the formation, searching, drove onto the lost target's prediction
+    # and a coasting track took it (its arc passes the strict shape check in 5-24 % of scans); here its arc
+    # has the target's very shape, so only the plan's robot_positions tell it apart
+    ally = np.array([3.3, 0.3])
+    for allies, taken in ((None, True), (np.array([[0.0, 0.0], [3.25, 0.35]]), False)):
+        trk, t = _coasting_track(4.0)
+        for k in range(5):
+            est = trk.step([arc(ally)], SENSOR, t + 0.1 * k, allies)
+        assert bool(est.status is TargetStatus.TRACKING and np.hypot(*(est.position - ally)) < 0.05) is taken
+    est = trk.step([arc(ally), arc([2.9, -0.3])], SENSOR, t + 0.5, allies)  # the target comes out
+    est = trk.step([arc(ally), arc([2.9, -0.3])], SENSOR, t + 0.6, allies)
+    assert est.status is TargetStatus.TRACKING and np.hypot(est.x - 2.9, est.y + 0.3) < 0.05
+
+
+def test_a_designation_never_takes_a_robot_of_the_fleet():
+    trk = TargetTracker(CFG)
+    trk.designate(np.array([3.0, 0.0]))
+    est = trk.step([arc([3.1, 0.1]), arc([3.0, -0.6])], SENSOR, 0.0, np.array([[3.1, 0.15]]))
+    assert est is not None and np.hypot(est.x - 3.0, est.y + 0.6) < 0.05
+
+
 def test_a_body_that_walks_into_a_coasting_gate_from_outside_is_not_taken():
     # first seen while the target was hidden, but 1.5 m off its prediction: it walked in, it did not come out
     trk, t = _coasting_track(1.0)

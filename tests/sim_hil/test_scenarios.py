@@ -86,6 +86,12 @@ def test_bad_scenario_is_rejected_naming_the_key(data, key):
         parse_scenario(data)
 
 
+def test_an_array_of_robot_tables_where_one_table_belongs_is_a_config_error():
+    # hypothesis found it: `[[robot]]` for `[[robots]]` made the robot table a list, and a TypeError escaped
+    with pytest.raises(ValueError, match=r"\[robot\] must be a table, not list"):
+        parse_scenario(minimal(robot=[{"pose": [0.0, 0.0, 0.0]}]))
+
+
 def test_unknown_name_lists_the_shipped_ones():
     with pytest.raises(ScenarioError, match="corridor"):
         load_scenario("nowhere")
