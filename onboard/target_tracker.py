@@ -51,6 +51,11 @@ pedestrian beside it. Those wrong designations began the wrong tracks of 26 of t
 one; with the bounded reach, 2 episodes had a wrong track (both begun by a coasting track taking a passer-by:
 the likelihood costs and `split_circles` above); with all three, 0-2 (docs/evaluation.md, fifth look). Only a
 measured (TRACKING) fleet estimate re-designates: an OCCLUDED one is a prediction.
+
+The fleet's own robots are never the target: each plan says where every robot is (`robot_positions`), and a
+coasting track or a designation takes no body within `ally_radius` of one. In the SIL's occlusion test a
+robot of the search formation drove onto the lost target's prediction, its arc passed the strict shape
+check, and the coasting track took it (2 of 22 runs; docs/faults.md, sixth look).
 """
 
 from __future__ import annotations

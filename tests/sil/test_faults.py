@@ -134,13 +134,9 @@ def test_zenoh_link_cut_robot_declared_lost_within_the_lease_and_rejoins(tmp_pat
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "13 of 15 runs (2026-12-16, with core.restart_min_gap): in the crowd the pedestrians have the target's "
-    "size, and a coasting track or the fleet's restart takes one of them for the hidden target "
-    "(docs/faults.md, third look)"))
 def test_target_occluded_the_fleet_searches_around_its_estimate_and_reacquires(tmp_path):
-    """At fad38fd 8 of 8 runs passed; CI then failed one on a measurement since fixed; then 5 of 7, and 13 of
-    15 with core.restart_min_gap (docs/faults.md has the ways it fails)."""
+    """15 of 15 runs at 6899513 (docs/faults.md, sixth look: the plan's robot positions keep a coasting track
+    off the formation's robots; before it, a searching robot on the hidden target's spot was taken for it)."""
     def reacquired(sil) -> bool:
         """The first TRACKING plan after the occlusion came a second ago: the track has settled on the body
         it took (the end error is judged then, against the truth at the last plan's stamp)."""
