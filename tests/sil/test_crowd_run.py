@@ -11,16 +11,11 @@ import sys
 import pytest
 
 MIN_FOLLOWING_SCORE = 80.0  # percent, issue 8
-FLAKY = (
-    "not yet reliable on 2 loaded cores: of 4 runs measured at 2026-12-14 06:00, 3 passed (0 collisions, "
-    "following 80.5-100 %) and 1 had a robot drive into a pedestrian at 0.55 m/s (closing 0.47 m/s), with "
-    "one robot receiving only 2-79 plans in the slow runs; see result['contacts'] and issue 8's closing note"
-)
-
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=FLAKY)
 def test_three_robots_follow_through_the_crowd(tmp_path):
+    """8 of 8 runs at 6899513 (following 97.3-100 %, no collision, 152-154 plans to each robot); it was an
+    expected failure from 2026-12-14, when 1 run in 4 had a robot drive into a pedestrian."""
     proc = subprocess.run(
         [
             sys.executable,
