@@ -8,13 +8,17 @@ robot declares it lost after 250 ms: the SIL e-stop test failed in 2 of 3 fresh-
 `heartbeat lost` and never alone, where the process holds a tenth of the objects.
 
 So a run first collects and then freezes (`gc.freeze`) what exists: later collections walk only what the run
-itself allocates. `stop()` gives the frozen objects back to the collector.
+itself allocates. The run keeps what it records (trajectories, plans, the bus log) to the end, so it freezes
+again every `REFREEZE_S`: in a 30 min soak without that, the longest pause grew to 0.11 s and the emulators'
+longest gap to 0.14 s. `stop()` gives the frozen objects back to the collector.
 """
 
 from __future__ import annotations
 
 import gc
 import time
+
+REFREEZE_S = 30.0  # s between two freezes during a run
 
 
 class HarnessGc:
@@ -34,6 +38,14 @@ class HarnessGc:
         gc.freeze()
         self.frozen = gc.get_freeze_count()
         gc.callbacks.append(self._on_gc)
+
+    def refreeze(self) -> None:
+        """Collect what the run made since the last freeze (a small heap: a short pause) and freeze the rest.
+        Call it from the run's own loop, every REFREEZE_S."""
+        if self._on_gc in gc.callbacks:
+            gc.collect()
+            gc.freeze()
+            self.frozen = gc.get_freeze_count()
 
     def stop(self) -> None:
         if self._on_gc in gc.callbacks:

@@ -17,6 +17,10 @@ def test_a_run_freezes_the_existing_objects_and_measures_each_collection():
         assert hgc.collections >= 1
         assert hgc.longest_full_s > 0.0
         assert hgc.longest_s >= hgc.longest_full_s
+        later = [[i] for i in range(10_000)]  # what the run keeps
+        hgc.refreeze()
+        assert gc.get_freeze_count() >= len(before) + len(later)
+        assert hgc.frozen == gc.get_freeze_count()
     finally:
         hgc.stop()
     assert gc.get_freeze_count() == 0
