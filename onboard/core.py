@@ -265,6 +265,7 @@ class OnboardCore:
             clusters = segment(ranges, beams, scan.angle_increment, self.cfg.clusters)
             sensor = self.history.pose_at(scan.stamp).compose(self.mount)
             stamp, allies = self._allies
+            # the plan's positions age like its target estimate: the same timeout
             fresh = abs(scan.stamp - stamp) <= self.cfg.fleet_target_timeout
             self.tracker.step(clusters, np.array([sensor.x, sensor.y]), scan.stamp, allies if fresh else None)
         if (

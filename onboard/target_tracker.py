@@ -561,7 +561,7 @@ class TargetTracker:
         across = np.abs(rel @ np.array([-u[1], u[0]]))
         return (along < dist - 2.0 * self.cfg.target_radius) & (across < 2.0 * self.cfg.target_radius)
 
-    def _allies(self, cands: np.ndarray, allies: np.ndarray | None) -> np.ndarray:
+    def _near_allies(self, cands: np.ndarray, allies: np.ndarray | None) -> np.ndarray:
         """(C,) which candidates lie within ally_radius of a robot of the fleet."""
         if allies is None or not len(allies) or not len(cands):
             return np.zeros(len(cands), dtype=bool)
@@ -581,7 +581,6 @@ class TargetTracker:
         unseen = stamp - self.last_seen
         coasting = self.kf is not None and self.last_seen < previous and unseen > self.cfg.coast_after
         cands, shaped = self._candidates(clusters, sensor, strict=coasting or self.kf is None)
-        ally = self._allies(cands, allies)
         self.last_distance2 = None
         if self.kf is None:
             if self.hint is not None and len(cands):
@@ -592,7 +591,7 @@ class TargetTracker:
                 dis.predict(stamp)
                 known = dis.coexisted & (dis.seen >= previous)
                 d[(dis.mahalanobis2(cands)[known] <= self.cfg.gate_chi2).any(axis=0)] = np.inf
-                d[ally] = np.inf
+                d[self._near_allies(cands, allies)] = np.inf
                 k = int(np.argmin(np.where(shaped & (d <= self.hint_radius), d - 1e3, d)))
                 if d[k] <= self.hint_radius:
                     self._start(cands[k], stamp)
@@ -619,6 +618,7 @@ class TargetTracker:
             comeback = dis.born_in_gate & ~dis.coexisted & (dis.shape >= 1)
             in_view = (dis.seen >= previous) & ~comeback
             rival = dis.coexisted & ~in_view & ~comeback
+            ally = self._near_allies(cands, allies)
             d2[~(shaped & np.isfinite(others[comeback | rival]).any(axis=0)) | ally] = np.inf
             tier = np.append(1, np.where(in_view, 0, np.where(rival, 1, 2)))
         else:

@@ -84,7 +84,7 @@ class OdriveCanMotors:
             raise DeviceUnavailable(
                 f"CAN {self.cfg.interface}:{self.cfg.channel}: cannot open: {exc}"
             ) from exc
-        self._opened_at = time.monotonic()
+        self._opened_at = self._polled_at = time.monotonic()
         for axis in (self.left, self.right):
             axis.last_heartbeat = -math.inf
         log.info(

@@ -28,24 +28,26 @@ class HarnessGc:
         self.collections = 0
         self.longest_s = 0.0
         self.longest_full_s = 0.0
-        self.frozen = 0  # objects moved to the permanent generation at start
+        self.frozen = 0  # objects in the permanent generation after the last freeze
+        self._frozen_at = 0.0  # time.monotonic() of the last freeze
         self._began = 0.0
 
     def start(self) -> None:
-        if self._on_gc in gc.callbacks:
-            return
+        if self._on_gc not in gc.callbacks:
+            self.refreeze()
+            gc.callbacks.append(self._on_gc)
+
+    def tick(self) -> None:
+        """Call from the run's own loop: refreezes every REFREEZE_S."""
+        if self._on_gc in gc.callbacks and time.monotonic() - self._frozen_at >= REFREEZE_S:
+            self.refreeze()
+
+    def refreeze(self) -> None:
+        """Collect what was made since the last freeze (a small heap: a short pause) and freeze the rest."""
         gc.collect()
         gc.freeze()
         self.frozen = gc.get_freeze_count()
-        gc.callbacks.append(self._on_gc)
-
-    def refreeze(self) -> None:
-        """Collect what the run made since the last freeze (a small heap: a short pause) and freeze the rest.
-        Call it from the run's own loop, every REFREEZE_S."""
-        if self._on_gc in gc.callbacks:
-            gc.collect()
-            gc.freeze()
-            self.frozen = gc.get_freeze_count()
+        self._frozen_at = time.monotonic()
 
     def stop(self) -> None:
         if self._on_gc in gc.callbacks:

@@ -38,7 +38,7 @@ from onboard.core import OnboardConfig
 from sim_hil.metrics import episode_metrics
 from sim_hil.scenarios import Scenario, load_scenario
 from sim_hil.sil.faults import Fault, FaultClock, fault_figures
-from sim_hil.sil.harness_gc import REFREEZE_S, HarnessGc
+from sim_hil.sil.harness_gc import HarnessGc
 from sim_hil.sil.link_proxy import LinkProxy
 from sim_hil.sil.rig import RobotRig, ScanSource, WheelGeometry
 from sim_hil.sil.soak import memory_growth, rss_kb, tracebacks
@@ -271,7 +271,6 @@ class SilRun:
         self.started_at: float | None = None  # monotonic time the measured run began
         self.final_status: dict[str, dict | None] = {}
         self.gc = HarnessGc()
-        self._frozen_at = time.monotonic()
 
     # -- setup -------------------------------------------------------------------------------------------
     def __enter__(self) -> SilRun:
@@ -287,7 +286,6 @@ class SilRun:
 
     def start(self) -> None:
         self.gc.start()
-        self._frozen_at = time.monotonic()
         self._start_devices()
         host, port = self.coordinator_endpoint.removeprefix("tcp/").rsplit(":", 1)
         for rid in {f.robot for f in self.cfg.faults if f.kind == "link-cut"}:
@@ -460,9 +458,7 @@ class SilRun:
         end = time.monotonic() + duration
         while time.monotonic() < end:
             time.sleep(min(1.0, max(0.0, end - time.monotonic())))
-            if time.monotonic() - self._frozen_at >= REFREEZE_S:
-                self.gc.refreeze()
-                self._frozen_at = time.monotonic()
+            self.gc.tick()
             for name, child in self.supervisor.children.items():
                 if not child.alive and child.returncode is None and name not in self.killed:
                     log.error(
