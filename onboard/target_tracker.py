@@ -30,13 +30,23 @@ passer-by in it was taken for the target (issue 9: 4 of 5 SIL runs). So a coasti
   whatever the number of returns (a visible track checks it from 6 returns on), and a fit RMS of at most
   `coast_fit_rms`. The formation's robots are 5 cm smaller (0.20 m); on simulated arcs (1 degree beams,
   1 cm noise) at 2-7 m the check passes 5-24 % of robot arcs and 88-100 % of the target's;
-- takes a body only once it has shown that shape in two scans more than it failed (a distractor track
-  `born_in_gate` with `shape` >= 1, this scan included), so one lucky robot arc is not enough, and the
-  target's return costs one scan (0.1 s) more;
+- takes a come-back body: a distractor track first seen inside its gate (`born_in_gate`), never seen
+  beside the target, that has shown the target's shape in two scans more than it failed (`shape` >= 1), so
+  one lucky robot arc is not enough;
+- and only once that body's velocity estimate has settled (std per axis at most `settled_speed_std`, from
+  the fifth scan at 10 Hz) within `coast_speed_tolerance` (0.35 m/s) of the track's: pedestrians walk
+  through a hidden target's gate. The target's return costs 0.3 s more (median 0.2 -> 0.5 s);
+- until it is LOST, competes with a known object that is out of view too (seen beside the target, unseen
+  last scan) by likelihood, d^2 + ln det S, not d^2 alone: a tight track explains a body better than a
+  coasting one's wide gate. In the crowd the target and a pedestrian often go behind someone together, and
+  without this the single robot's following score fell from 79.8 to 72.5 % (Table III, 50 episodes). A LOST
+  track no longer competes: after seconds unseen both predictions are wide, and the known object won the
+  likelihood as often as not;
 - leaves the bodies in view to their own tracks: a distractor track that was seen in the last scan keeps its
-  body whatever the target's gate says (tier 0), unless it is such a come-back body;
-- competes with a known object that is out of view too (coexisted, unseen last scan) by likelihood, d^2 +
-  ln det S, not d^2 alone: a tight track explains a body better than a coasting one's wide gate.
+  body whatever the target's gate says (tier 0), unless it is a come-back body.
+The last three, over 80 episodes with the target hidden from every lidar for 5 s (`follow-sim eval --table
+occlusion`, docs/faults.md, seventh look): episodes in which a robot tracked someone else 5 -> 2 (hidden
+from t = 3 s) and 15 -> 3 (from t = 9 s), re-acquired later than 2 s or never 6 -> 6 and 25 -> 26.
 A visible track (seen in the last scan) shares out as before. A LOST track that the fleet's estimate
 re-designates keeps its distractors, and the designation takes neither a body known not to be the target in
 view nor, while one of the target's shape lies within designate_radius, a body of another shape.
@@ -139,6 +149,21 @@ class TrackerConfig:
         "m",
         lo=0.001,
         hi=1.0,
+    )
+    coast_speed_tolerance: float = param(
+        0.35,
+        "a coasting track is re-acquired only by a body whose velocity estimate, once settled, differs from "
+        "the track's by at most this",
+        "m/s",
+        lo=0.01,
+        hi=10.0,
+    )
+    settled_speed_std: float = param(
+        0.2,
+        "a body's velocity estimate is settled once its std per axis is at most this (4 scans at 10 Hz)",
+        "m/s",
+        lo=0.01,
+        hi=10.0,
     )
     max_speed: float = param(2.0, "velocity estimates are clipped to this speed", "m/s", lo=0.1, hi=20.0)
     ally_radius: float = param(
@@ -561,6 +586,13 @@ class TargetTracker:
         across = np.abs(rel @ np.array([-u[1], u[0]]))
         return (along < dist - 2.0 * self.cfg.target_radius) & (across < 2.0 * self.cfg.target_radius)
 
+    def _moves_like_target(self, dis: Distractors) -> np.ndarray:
+        """(N,) which distractor tracks have a settled velocity estimate (std per axis at most
+        settled_speed_std) within coast_speed_tolerance of the target track's velocity."""
+        c = self.cfg
+        settled = np.maximum(dis.P[:, 2, 2], dis.P[:, 3, 3]) <= c.settled_speed_std**2
+        return settled & (np.hypot(*(dis.x[:, 2:] - self.kf.x[2:]).T) <= c.coast_speed_tolerance)
+
     def _near_allies(self, cands: np.ndarray, allies: np.ndarray | None) -> np.ndarray:
         """(C,) which candidates lie within ally_radius of a robot of the fleet."""
         if allies is None or not len(allies) or not len(cands):
@@ -613,13 +645,14 @@ class TargetTracker:
         dis = self.distractors
         if coasting:
             # see the module docstring: the bodies in view keep theirs; the hidden target takes a body of
-            # its shape that appeared in its gate and kept that shape, or competes with an object that went
-            # out of view beside it
-            comeback = dis.born_in_gate & ~dis.coexisted & (dis.shape >= 1)
+            # its shape that appeared in its gate, kept that shape and moves as the target did, or, until it
+            # is LOST, competes with an object that went out of view beside it
+            comeback = dis.born_in_gate & ~dis.coexisted & (dis.shape >= 1) & self._moves_like_target(dis)
             in_view = (dis.seen >= previous) & ~comeback
             rival = dis.coexisted & ~in_view & ~comeback
             ally = self._near_allies(cands, allies)
-            d2[~(shaped & np.isfinite(others[comeback | rival]).any(axis=0)) | ally] = np.inf
+            takeable = comeback | rival if unseen <= self.cfg.lost_timeout else comeback
+            d2[~(shaped & np.isfinite(others[takeable]).any(axis=0)) | ally] = np.inf
             tier = np.append(1, np.where(in_view, 0, np.where(rival, 1, 2)))
         else:
             tier = np.append(0, np.where(dis.coexisted, 0, 1))

@@ -70,6 +70,8 @@ def _eval(args: argparse.Namespace) -> int:
     planner = f"ONNX policy {model}" if model else "dynamic-window (classical) planner"
     out = Path(args.out)
     meta = {"episodes": args.episodes, "seed": args.seed, "planner": planner, "plan_rate_hz": args.plan_rate}
+    if args.table == "occlusion":
+        return _eval_occlusion(args, model, planner, out, meta)
     if args.table == "local":
         from sim_hil.local_eval import LOCAL_SCENES
         from sim_hil.scenarios import load_scenario
@@ -93,10 +95,27 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _eval_occlusion(args: argparse.Namespace, model: str, planner: str, out: Path, meta: dict) -> int:
+    from tqdm import tqdm
+
+    from sim_hil import occlusion_eval as oe
+
+    with tqdm(total=args.episodes, desc="eval occlusion", unit="episode", file=sys.stderr) as bar:
+        result = oe.occlusion_table(args.episodes, args.seed, model, args.hide_at, args.hide,
+                                    workers=args.workers, progress=bar.update)
+    files = oe.write_outputs(result, out, {**meta, "hide_at_s": args.hide_at, "hide_s": args.hide})
+    written = " ".join(f"{k}={v}" for k, v in files.items())
+    logging.getLogger(__name__).info("eval table=occlusion %s", written)
+    print(oe.markdown(result, planner), file=sys.stderr)
+    print(json.dumps(result["summary"]))
+    return 0
+
+
 def add_eval(sub) -> None:
     p = sub.add_parser("eval", help="the paper's tables in the fast simulator: JSON, markdown and plots")
-    p.add_argument("--table", choices=("formation", "local", "overall"), required=True,
-                   help="formation: Table I; local: Table II; overall: Table III")
+    p.add_argument("--table", choices=("formation", "local", "overall", "occlusion"), required=True,
+                   help="formation: Table I; local: Table II; overall: Table III; occlusion: the target "
+                        "hidden from every lidar (sim_hil.occlusion_eval)")
     p.add_argument("--episodes", type=int, default=50, help="episodes per cell")
     p.add_argument("--seed", type=int, default=0, help="episode k of every cell runs with seed S + k")
     p.add_argument("--planner", choices=("auto", "policy", "classical"), default="auto",
@@ -106,6 +125,8 @@ def add_eval(sub) -> None:
     p.add_argument("--plan-rate", type=float, default=5.0, help="coordinator planning rate, Hz")
     p.add_argument("--duration", type=float, default=None,
                    help="overall only: episode length, s (default: the crowd scene's)")
+    p.add_argument("--hide-at", type=float, default=3.0, help="occlusion only: the hide begins, s")
+    p.add_argument("--hide", type=float, default=5.0, help="occlusion only: how long the target is hidden, s")
     p.add_argument("--workers", type=int, default=1, help="episodes run in a pool of this many processes")
     p.add_argument("--out", default="out/eval", help="folder for JSON, markdown and PNG")
     p.set_defaults(func=_eval)

@@ -94,6 +94,7 @@ class FastFleet:
         self._reports: dict[str, bytes] = {}  # newest report per robot, as received
         self._plan_wire: bytes | None = None  # the newest plan, in flight to the robots
         self._steps = 0
+        self.hide_target = False  # True: every lidar sees the world without the target (a wall between)
 
     @property
     def time(self) -> float:
@@ -122,7 +123,8 @@ class FastFleet:
         plan = decode(self._plan_wire, FormationPlan) if self._plan_wire is not None else None
         self._plan_wire = None
         target = plan.target if plan is not None else None
-        pending = [core.sense(w.scan(i), w.wheel_state(i), plan, target, now)
+        ranges = w.scan_ranges_without_target() if self.hide_target else None
+        pending = [core.sense(w.scan(i, ranges), w.wheel_state(i), plan, target, now)
                    for i, core in enumerate(self.robots)]
         commands = self._plan_commands(pending)
         outputs = []

@@ -22,7 +22,6 @@ import numpy as np
 
 from sim_hil.sil.rig import RobotRig
 from sim_hil.world import World
-from sim_hil.world.raycast import scan_batch
 from sim_hil.world.recording import Recorder
 
 log = logging.getLogger(__name__)
@@ -91,7 +90,7 @@ class WorldRunner:
 
     def _publish_sensors(self) -> None:
         w = self.world
-        ranges = without_target(w) if self.target_hidden else w.scan_ranges()
+        ranges = w.scan_ranges_without_target() if self.target_hidden else w.scan_ranges()
         for i, rig in enumerate(self.rigs):
             rig.scans.update(ranges[i])
             ws = w.wheel_state(i)
@@ -180,23 +179,3 @@ class WorldRunner:
                 next_t = time.monotonic()  # do not hurry to catch up: the world keeps its own pace
             else:
                 self._stop.wait(-lag)
-
-
-def without_target(world: World) -> np.ndarray:
-    """(R, beams) the world's lidar ranges with no return from the target: a beam whose first return was the
-    target's body returns from what lies behind it (plus the noise the world drew for the beam; a dropout
-    stays a dropout)."""
-    b = world.batch
-    lidar = world.robot_spec.lidar
-    circles, n_circles, owner = b.body_circles()
-    hidden = circles.copy()
-    hidden[:, b.pillars.shape[1], 2] = 0.0  # the target: the first agent after the pillars (r <= 0: absent)
-    geometry = (b.sensor_poses(), b.segments, b.n_segments)
-    beams = (lidar.angle_min, lidar.angle_increment, lidar.beams, lidar.range_max)
-    seen = scan_batch(*geometry, circles, n_circles, owner, *beams)[0]
-    behind = scan_batch(*geometry, hidden, n_circles, owner, *beams)[0]
-    ranges = world.scan_ranges().copy()
-    target = behind > seen
-    ranges[target] += behind[target] - seen[target]
-    ranges[ranges > lidar.range_max] = np.inf
-    return ranges

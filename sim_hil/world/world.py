@@ -11,6 +11,7 @@ from msgs.messages import LaserScan, WheelState
 from sim_hil.world.batch import BatchWorld
 from sim_hil.world.crowd import SocialForceParams
 from sim_hil.world.geometry import StaticMap
+from sim_hil.world.raycast import scan_batch
 from sim_hil.world.specs import RobotSpec
 
 if TYPE_CHECKING:
@@ -62,8 +63,28 @@ class World:
         """(R, beams) float32 ranges of every robot's lidar now (inf = no return)."""
         return self.batch.scan_ranges()[0]
 
-    def scan(self, i: int) -> LaserScan:
-        """Robot i's lidar at `time`, in its `laser` frame (mount: robot_spec.lidar.mount)."""
+    def scan_ranges_without_target(self) -> np.ndarray:
+        """`scan_ranges` with no return from the target, as if a wall stood between it and every lidar: a
+        beam whose first return was the target's body returns from what lies behind it (plus the noise the
+        world drew for the beam; a dropout stays a dropout). The target still walks and collides."""
+        b = self.batch
+        lidar = self.robot_spec.lidar
+        circles, n_circles, owner = b.body_circles()
+        hidden = circles.copy()
+        hidden[:, b.pillars.shape[1], 2] = 0.0  # the target, the first agent after the pillars: r 0 is absent
+        geometry = (b.sensor_poses(), b.segments, b.n_segments)
+        beams = (lidar.angle_min, lidar.angle_increment, lidar.beams, lidar.range_max)
+        seen = scan_batch(*geometry, circles, n_circles, owner, *beams)[0]
+        behind = scan_batch(*geometry, hidden, n_circles, owner, *beams)[0]
+        ranges = self.scan_ranges().copy()
+        target = behind > seen
+        ranges[target] += behind[target] - seen[target]
+        ranges[ranges > lidar.range_max] = np.inf
+        return ranges
+
+    def scan(self, i: int, ranges: np.ndarray | None = None) -> LaserScan:
+        """Robot i's lidar at `time`, in its `laser` frame (mount: robot_spec.lidar.mount). `ranges`: (R,
+        beams) to use instead of `scan_ranges()` (`scan_ranges_without_target()`)."""
         lidar = self.robot_spec.lidar
         return LaserScan(
             stamp=self.time,
@@ -71,7 +92,7 @@ class World:
             angle_increment=lidar.angle_increment,
             range_min=lidar.range_min,
             range_max=lidar.range_max,
-            ranges=self.scan_ranges()[i].copy(),
+            ranges=(self.scan_ranges() if ranges is None else ranges)[i].copy(),
             time_increment=0.0,
             scan_time=1.0 / lidar.rate_hz,
             frame_id="laser",

@@ -75,11 +75,9 @@ def test_a_pedestrian_seen_beside_the_target_keeps_its_identity_while_the_target
     for k in range(10, 25):  # the target is hidden for 1.5 s; its gate grows past the pedestrian
         est = trk.step([arc([3.0, 0.75])], SENSOR, 0.1 * k)
         assert est.status is TargetStatus.OCCLUDED and abs(est.y) < 0.05
-    # and comes back: re-acquired once it has shown the target's shape in two scans
-    est = trk.step([arc([3.05, 0.1]), arc([3.0, 0.75])], SENSOR, 2.5)
-    assert est.status is TargetStatus.OCCLUDED
-    est = trk.step([arc([3.05, 0.1]), arc([3.0, 0.75])], SENSOR, 2.6)
-    assert est.status is TargetStatus.TRACKING and np.hypot(est.x - 3.05, est.y - 0.1) < 0.05
+    # and comes back: re-acquired once it has shown the target's shape and moved as the target did
+    k, est = _first_tracking(trk, [arc([3.05, 0.1]), arc([3.0, 0.75])], 2.5)
+    assert k in SETTLING and np.hypot(est.x - 3.05, est.y - 0.1) < 0.05
 
 
 def test_a_body_cut_in_two_clusters_by_a_dropped_return_is_one_candidate():
@@ -211,6 +209,21 @@ def test_reacquires_after_occlusion_and_keeps_identity_in_95_percent_of_50_episo
     assert rate >= 0.95
 
 
+# A body first seen in a coasting track's gate is taken from the scan its velocity estimate has settled
+# (settled_speed_std: the fifth at 10 Hz), not on its first two, whose velocity is still unknown.
+SETTLING = range(2, 6)
+
+
+def _first_tracking(trk, clusters, t0, allies=None, scans=10):
+    """Step the same clusters from t0 at 10 Hz: (index of the first scan that reports TRACKING or None, the
+    estimate then or at the end)."""
+    for k in range(scans):
+        est = trk.step(clusters, SENSOR, t0 + 0.1 * k, allies)
+        if est.status is TargetStatus.TRACKING:
+            return k, est
+    return None, est
+
+
 def _coasting_track(seconds):
     """A track on a target standing at (3, 0), then hidden for `seconds` (no returns)."""
     trk = TargetTracker(CFG)
@@ -236,10 +249,8 @@ def test_a_robot_sized_body_near_a_coasting_track_is_not_taken():
 def test_the_target_coming_out_near_the_prediction_is_taken_back():
     trk, t = _coasting_track(4.0)  # LOST by now, still coasting
     assert trk.status(t) is TargetStatus.LOST
-    est = trk.step([arc([3.3, 0.3])], SENSOR, t)  # appears 0.42 m off the prediction
-    assert est.status is not TargetStatus.TRACKING  # one scan is not yet enough
-    est = trk.step([arc([3.3, 0.3])], SENSOR, t + 0.1)
-    assert est.status is TargetStatus.TRACKING and np.hypot(est.x - 3.3, est.y - 0.3) < 0.05
+    k, est = _first_tracking(trk, [arc([3.3, 0.3])], t)  # appears 0.42 m off the prediction
+    assert k in SETTLING and np.hypot(est.x - 3.3, est.y - 0.3) < 0.05
 
 
 def test_a_robot_of_the_fleet_where_the_hidden_target_should_be_is_not_taken():
@@ -252,9 +263,8 @@ def test_a_robot_of_the_fleet_where_the_hidden_target_should_be_is_not_taken():
         for k in range(5):
             est = trk.step([arc(ally)], SENSOR, t + 0.1 * k, allies)
         assert bool(est.status is TargetStatus.TRACKING and np.hypot(*(est.position - ally)) < 0.05) is taken
-    est = trk.step([arc(ally), arc([2.9, -0.3])], SENSOR, t + 0.5, allies)  # the target comes out
-    est = trk.step([arc(ally), arc([2.9, -0.3])], SENSOR, t + 0.6, allies)
-    assert est.status is TargetStatus.TRACKING and np.hypot(est.x - 2.9, est.y + 0.3) < 0.05
+    k, est = _first_tracking(trk, [arc(ally), arc([2.9, -0.3])], t + 0.5, allies)  # the target comes out
+    assert k in SETTLING and np.hypot(est.x - 2.9, est.y + 0.3) < 0.05
 
 
 def test_a_designation_never_takes_a_robot_of_the_fleet():
@@ -262,6 +272,34 @@ def test_a_designation_never_takes_a_robot_of_the_fleet():
     trk.designate(np.array([3.0, 0.0]))
     est = trk.step([arc([3.1, 0.1]), arc([3.0, -0.6])], SENSOR, 0.0, np.array([[3.1, 0.15]]))
     assert est is not None and np.hypot(est.x - 3.0, est.y + 0.6) < 0.05
+
+
+def test_a_body_coming_out_in_the_gate_but_moving_unlike_the_target_is_not_taken():
+    # the hidden target stood still; a pedestrian of its shape appears 0.4 m off the prediction and crosses
+    # the gate at 0.8 m/s: as the fast fleet's crowd showed, pedestrians walk through a hidden target's gate
+    trk, t = _coasting_track(2.0)
+    for k in range(9):
+        est = trk.step([arc([3.0, -0.4 + 0.08 * k])], SENSOR, t + 0.1 * k)
+        assert est.status is not TargetStatus.TRACKING and abs(est.y) < 0.05
+
+
+def test_a_lost_track_leaves_a_body_seen_beside_the_target_to_its_own_track():
+    # a pedestrian walks past the standing target at 0.4 m/s, seen beside it; the target goes out of view,
+    # then the pedestrian; when the target's track is LOST the pedestrian comes back, turned round, nearer
+    # the target's prediction than its own: a known object, it is not taken (the likelihood would take it:
+    # the lost track's wide gate costs less than the pedestrian's 1.3 m miss)
+    trk = TargetTracker(CFG)
+    trk.designate(np.array([3.0, 0.0]))
+    for k in range(10):
+        trk.step([arc([3.0, 0.0]), arc([2.6 + 0.04 * k, 0.75])], SENSOR, 0.1 * k)
+    for k in range(10, 20):
+        trk.step([arc([2.6 + 0.04 * k, 0.75])], SENSOR, 0.1 * k)
+    for k in range(20, 42):
+        trk.step([], SENSOR, 0.1 * k)
+    assert trk.status(4.1) is TargetStatus.LOST
+    for k in range(42, 52):
+        est = trk.step([arc([3.1, 0.3])], SENSOR, 0.1 * k)
+        assert est.status is not TargetStatus.TRACKING and abs(est.y) < 0.05
 
 
 def test_a_body_that_walks_into_a_coasting_gate_from_outside_is_not_taken():

@@ -216,6 +216,18 @@ def test_lidar_reads_a_wall_and_the_target_at_their_distance_from_the_mount():
     assert scan.frame_id == "laser" and scan.stamp == w.time and len(scan.ranges) == 360
 
 
+def test_without_the_target_its_beams_return_from_what_lies_behind_it_and_the_others_are_unchanged():
+    sc = scene(target={"start": [0.0, -1.5, 0.0], "speed": 0.0})
+    w = World(sc, seed=0, robot_spec=EXACT)
+    seen, hidden = w.scan_ranges()[0], w.scan_ranges_without_target()[0]
+    right = int(np.argmin(np.abs(w.scan(0).angles() + math.pi / 2)))
+    assert seen[right] < 1.5 and hidden[right] > 1.9  # past the target's body, to the wall 2 m away
+    changed = np.flatnonzero(hidden != seen)
+    assert right in changed and len(changed) <= 25  # the target spans about 19 degrees at 1.5 m
+    np.testing.assert_array_equal(w.scan(0, w.scan_ranges_without_target()).ranges, hidden)
+    np.testing.assert_array_equal(w.scan_ranges()[0], seen)  # the world itself is unchanged
+
+
 def test_lidar_noise_and_dropouts_follow_the_spec():
     spec = RobotSpec(lidar=LidarSpec(noise_std=0.02, dropout_prob=0.1))
     sc = scene(shapes=[{"type": "circle", "center": [0.0, 0.0], "radius": 3.0, "wall": True}])
