@@ -35,18 +35,18 @@ passer-by in it was taken for the target (issue 9: 4 of 5 SIL runs). So a coasti
   one lucky robot arc is not enough;
 - and only once that body's velocity estimate has settled (std per axis at most `settled_speed_std`, from
   the fifth scan at 10 Hz) within `coast_speed_tolerance` (0.35 m/s) of the track's: pedestrians walk
-  through a hidden target's gate. The target's return costs 0.3 s more (median 0.2 -> 0.5 s);
+  through a hidden target's gate. The target's return costs 0.3 s more (median 0.2 -> 0.5 s after the hide);
 - until it is LOST, competes with a known object that is out of view too (seen beside the target, unseen
   last scan) by likelihood, d^2 + ln det S, not d^2 alone: a tight track explains a body better than a
   coasting one's wide gate. In the crowd the target and a pedestrian often go behind someone together, and
   without this the single robot's following score fell from 79.8 to 72.5 % (Table III, 50 episodes). A LOST
-  track no longer competes: after seconds unseen both predictions are wide, and the known object won the
-  likelihood as often as not;
+  track no longer competes: after seconds unseen its gate is wide, and it took such pedestrians;
 - leaves the bodies in view to their own tracks: a distractor track that was seen in the last scan keeps its
   body whatever the target's gate says (tier 0), unless it is a come-back body.
-The last three, over 80 episodes with the target hidden from every lidar for 5 s (`follow-sim eval --table
-occlusion`, docs/faults.md, seventh look): episodes in which a robot tracked someone else 5 -> 2 (hidden
-from t = 3 s) and 15 -> 3 (from t = 9 s), re-acquired later than 2 s or never 6 -> 6 and 25 -> 26.
+The velocity check and the LOST rule, over 80 episodes with the target hidden from every lidar for 5 s
+(`follow-sim eval --table occlusion --episodes 80 --seed 200`, docs/faults.md, seventh look): episodes in
+which a robot tracked someone else 5 -> 1 (hidden from t = 3 s) and 9 -> 1 (from t = 9 s); re-acquired
+within 2 s 72 -> 72 and 59 -> 58 of 80.
 A visible track (seen in the last scan) shares out as before. A LOST track that the fleet's estimate
 re-designates keeps its distractors, and the designation takes neither a body known not to be the target in
 view nor, while one of the target's shape lies within designate_radius, a body of another shape.
@@ -160,7 +160,8 @@ class TrackerConfig:
     )
     settled_speed_std: float = param(
         0.2,
-        "a body's velocity estimate is settled once its std per axis is at most this (4 scans at 10 Hz)",
+        "a body's velocity estimate is settled once its std per axis is at most this (from its fifth scan at "
+        "10 Hz)",
         "m/s",
         lo=0.01,
         hi=10.0,
