@@ -23,9 +23,11 @@ visible track is: with the rules below from the first missed scan, the crowd's f
 92.5 % to 88.0 %, below fixed positions, `follow-sim eval --table overall`). Over seconds of coasting the
 covariance grows until the chi-square gate is "anything within max_jump", and a robot of the formation or a
 passer-by in it was taken for the target (issue 9: 4 of 5 SIL runs). So a coasting track:
-- gates at `coast_jump` (0.8 m) from its prediction, not max_jump: after 5 s hidden the constant-velocity
-  prediction was 0.05-0.95 m off where the target came out, most often under 0.5 m (fast fleet, crowd, 30
-  seeds; a wider gate, 1.0 m, let more passers-by in);
+- gates at `coast_jump` (1.5 m) from its prediction, not by the chi-square gate alone, which grows past
+  anything after seconds of coasting: after 5 s hidden the constant-velocity prediction can lie more than
+  a metre off where the target comes out. With the velocity check below, 1.5 m instead of 0.8 m found the
+  target within 2 s in 66 instead of 54 of 80 episodes hidden from t = 9 s, with 5 instead of 3 episodes
+  tracking someone else (2.0 m: 67 and 6; a /tmp script over the fast fleet, seeds 40-119);
 - takes only a body of the target's shape, checked strictly: the free-radius fit within radius_tolerance
   whatever the number of returns (a visible track checks it from 6 returns on), and a fit RMS of at most
   `coast_fit_rms`. The formation's robots are 5 cm smaller (0.20 m); on simulated arcs (1 degree beams,
@@ -46,7 +48,8 @@ passer-by in it was taken for the target (issue 9: 4 of 5 SIL runs). So a coasti
 The velocity check and the LOST rule, over 80 episodes with the target hidden from every lidar for 5 s
 (`follow-sim eval --table occlusion --episodes 80 --seed 200`, docs/faults.md, seventh look): episodes in
 which a robot tracked someone else 5 -> 1 (hidden from t = 3 s) and 9 -> 1 (from t = 9 s); re-acquired
-within 2 s 72 -> 72 and 59 -> 58 of 80.
+within 2 s 72 -> 72 and 59 -> 58 of 80. With them and coast_jump 1.5 m instead of 0.8: wrong 3 and 2,
+re-acquired within 2 s 74 and 67 of 80.
 A visible track (seen in the last scan) shares out as before. A LOST track that the fleet's estimate
 re-designates keeps its distractors, and the designation takes neither a body known not to be the target in
 view nor, while one of the target's shape lies within designate_radius, a body of another shape.
@@ -137,7 +140,7 @@ class TrackerConfig:
         hi=10.0,
     )
     coast_jump: float = param(
-        0.8,
+        1.5,
         "largest distance between a coasting track's prediction and the candidate that re-acquires it",
         "m",
         lo=0.05,
@@ -636,7 +639,7 @@ class TargetTracker:
         self.distractors.predict(stamp)
         r = self.kf.R
         d2 = self._mahalanobis2_all(cands, r)
-        reach = min(self.cfg.max_jump, self.cfg.coast_jump) if coasting else self.cfg.max_jump
+        reach = self.cfg.coast_jump if coasting else self.cfg.max_jump
         d2[np.hypot(*(cands - self.kf.x[:2]).T) > reach] = np.inf
         d2[self._occluders(cands, sensor)] = np.inf
         d2[d2 > self.cfg.gate_chi2] = np.inf

@@ -136,7 +136,7 @@ def test_zenoh_link_cut_robot_declared_lost_within_the_lease_and_rejoins(tmp_pat
 @pytest.mark.slow
 @pytest.mark.xfail(strict=False, reason=(
     "a fresh-clone CI run at 8c0d68d re-acquired only 4.17 s after the occlusion (bound 2 s), on the right "
-    "body: the coasting predictions can lie more than coast_jump off; in the fast fleet 8 of 80 such "
+    "body: the coasting predictions can lie more than coast_jump off; in the fast fleet 6 of 80 such "
     "episodes find the target no sooner (follow-sim eval --table occlusion; docs/faults.md, seventh look)"))
 def test_target_occluded_the_fleet_searches_around_its_estimate_and_reacquires(tmp_path):
     """The plan's robot positions keep a coasting track off the formation's robots (docs/faults.md, sixth
