@@ -140,7 +140,8 @@ def test_zenoh_link_cut_robot_declared_lost_within_the_lease_and_rejoins(tmp_pat
     "episodes find the target no sooner (follow-sim eval --table occlusion; docs/faults.md, seventh look)"))
 def test_target_occluded_the_fleet_searches_around_its_estimate_and_reacquires(tmp_path):
     """The plan's robot positions keep a coasting track off the formation's robots (docs/faults.md, sixth
-    look); a re-acquisition later than REACQUIRE_BOUND remains (2 in 20 runs)."""
+    look); a re-acquisition later than REACQUIRE_BOUND remains (2 in 20 runs then; 7 of 7 since the seventh
+    look's tracker rules)."""
     def reacquired(sil) -> bool:
         """The first TRACKING plan after the occlusion came a second ago: the track has settled on the body
         it took (the end error is judged then, against the truth at the last plan's stamp)."""
