@@ -62,16 +62,27 @@ def add_demo(sub) -> None:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from sim_hil import evaluation as ev
 
     model = ev.resolve_model(args.planner, args.model)
     planner = f"ONNX policy {model}" if model else "dynamic-window (classical) planner"
     out = Path(args.out)
     meta = {"episodes": args.episodes, "seed": args.seed, "planner": planner, "plan_rate_hz": args.plan_rate}
-    if args.table == "occlusion":
-        return _eval_occlusion(args, model, planner, out, meta)
+    run = _eval_occlusion if args.table == "occlusion" else _eval_paper
+    files, text, last = run(args, model, out, meta)
+    written = " ".join(f"{k}={v}" for k, v in files.items())
+    logging.getLogger(__name__).info("eval table=%s %s", args.table, written)
+    print(text, file=sys.stderr)
+    print(json.dumps(last))
+    return 0
+
+
+def _eval_paper(args: argparse.Namespace, model: str, out: Path, meta: dict) -> tuple[dict, str, dict]:
+    """One of the paper's tables: (files written, markdown, the output contract's JSON)."""
+    from tqdm import tqdm
+
+    from sim_hil import evaluation as ev
+
     if args.table == "local":
         from sim_hil.local_eval import LOCAL_SCENES
         from sim_hil.scenarios import load_scenario
@@ -88,14 +99,11 @@ def _eval(args: argparse.Namespace) -> int:
             result = run(args.episodes, args.seed, model_path=model, plan_rate_hz=args.plan_rate,
                          workers=args.workers, out=out, progress=bar.update, **kw)
     files = ev.write_outputs(args.table, result, out, meta)
-    written = " ".join(f"{k}={v}" for k, v in files.items())
-    logging.getLogger(__name__).info("eval table=%s %s", args.table, written)
-    print(ev.markdown(args.table, result, planner), file=sys.stderr)
-    print(json.dumps(ev.contract_view(result, args.table)))
-    return 0
+    return files, ev.markdown(args.table, result, meta["planner"]), ev.contract_view(result, args.table)
 
 
-def _eval_occlusion(args: argparse.Namespace, model: str, planner: str, out: Path, meta: dict) -> int:
+def _eval_occlusion(args: argparse.Namespace, model: str, out: Path, meta: dict) -> tuple[dict, str, dict]:
+    """The occlusion table (sim_hil.occlusion_eval): (files written, markdown, its summary)."""
     from tqdm import tqdm
 
     from sim_hil import occlusion_eval as oe
@@ -104,11 +112,7 @@ def _eval_occlusion(args: argparse.Namespace, model: str, planner: str, out: Pat
         result = oe.occlusion_table(args.episodes, args.seed, model, args.hide_at, args.hide,
                                     workers=args.workers, progress=bar.update)
     files = oe.write_outputs(result, out, {**meta, "hide_at_s": args.hide_at, "hide_s": args.hide})
-    written = " ".join(f"{k}={v}" for k, v in files.items())
-    logging.getLogger(__name__).info("eval table=occlusion %s", written)
-    print(oe.markdown(result, planner), file=sys.stderr)
-    print(json.dumps(result["summary"]))
-    return 0
+    return files, oe.markdown(result, meta["planner"]), result["summary"]
 
 
 def add_eval(sub) -> None:

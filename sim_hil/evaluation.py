@@ -115,8 +115,10 @@ def summarize(metrics: list[dict]) -> dict:
     }
 
 
-def _run_all(episodes: list[Episode], workers: int, progress: Callable[[int], None] | None) -> list[dict]:
-    def done(results: Iterable[dict]) -> list[dict]:
+def run_pool(fn: Callable, items: list, workers: int, progress: Callable[[int], None] | None = None) -> list:
+    """[fn(item) for item in items], in a pool of `workers` processes when more than one, in order;
+    `progress(1)` after each. `fn` must be picklable (a module-level function)."""
+    def done(results: Iterable) -> list:
         out = []
         for r in results:
             out.append(r)
@@ -125,10 +127,10 @@ def _run_all(episodes: list[Episode], workers: int, progress: Callable[[int], No
         return out
 
     if workers <= 1:
-        return done(map(run_episode, episodes))
+        return done(map(fn, items))
     # spawn: no fork of a parent that may hold onnxruntime/numba threads
     with multiprocessing.get_context("spawn").Pool(workers) as pool:
-        return done(pool.imap(run_episode, episodes))
+        return done(pool.imap(fn, items))
 
 
 def _episodes(cells: dict[tuple[str, str], tuple[str, str, int, float]], n: int, seed: int, model_path: str,
@@ -159,7 +161,7 @@ def evaluate_cells(cells, episodes: int, seed: int, model_path: str = "", plan_r
                    workers: int = 1, out: Path | None = None,
                    progress: Callable[[int], None] | None = None) -> dict[tuple[str, str], dict]:
     eps = _episodes(cells, episodes, seed, model_path, plan_rate_hz, out)
-    results = _run_all(eps, workers, progress)
+    results = run_pool(run_episode, eps, workers, progress)
     return {key: summarize(results[i * episodes:(i + 1) * episodes]) for i, key in enumerate(cells)}
 
 
@@ -268,11 +270,18 @@ def plot_table(table: str, result: dict, path: Path) -> Path:
 
 def write_outputs(table: str, result: dict, out: Path, meta: dict) -> dict[str, str]:
     """JSON (result and how it was made), markdown table and summary plot under `out`."""
+    return save_outputs(table, result, out, meta, markdown(table, result, meta["planner"]),
+                        lambda path: plot_table(table, result, path))
+
+
+def save_outputs(table: str, result: dict, out: Path, meta: dict, text: str,
+                 plot: Callable[[Path], Path]) -> dict[str, str]:
+    """`out/TABLE.json` (result and how it was made), `out/TABLE.md` (`text`) and `out/TABLE.png` (`plot`)."""
     out.mkdir(parents=True, exist_ok=True)
     files = {"json": out / f"{table}.json", "markdown": out / f"{table}.md", "plot": out / f"{table}.png"}
     files["json"].write_text(json.dumps({**meta, "table": table, "result": result}, indent=2) + "\n")
-    files["markdown"].write_text(markdown(table, result, meta["planner"]))
-    plot_table(table, result, files["plot"])
+    files["markdown"].write_text(text)
+    plot(files["plot"])
     return {k: str(v) for k, v in files.items()}
 
 

@@ -18,7 +18,6 @@ robot-seconds of TRACKING estimates on someone else (during and after the hide).
 from __future__ import annotations
 
 import math
-import multiprocessing
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +27,7 @@ import numpy as np
 from fleet.core import FleetConfig
 from msgs.geometry import Pose2D
 from msgs.messages import TargetStatus
+from sim_hil.evaluation import run_pool, save_outputs
 from sim_hil.fast_fleet import FastFleet, FastFleetConfig
 from sim_hil.scenarios import load_scenario
 
@@ -96,20 +96,7 @@ def occlusion_table(episodes: int, seed: int, model_path: str, hide_at: float = 
                     workers: int = 1, progress: Callable[[int], None] | None = None) -> dict:
     """{"summary": ..., "episodes": [per-episode rows]} over seeds seed .. seed + episodes - 1."""
     eps = [OcclusionEpisode(seed + k, hide_at, hide_s, model_path) for k in range(episodes)]
-    rows = []
-    if workers <= 1:
-        results = map(run_occlusion_episode, eps)
-        for r in results:
-            rows.append(r)
-            if progress is not None:
-                progress(1)
-    else:
-        # spawn: no fork of a parent that may hold onnxruntime threads
-        with multiprocessing.get_context("spawn").Pool(workers) as pool:
-            for r in pool.imap(run_occlusion_episode, eps):
-                rows.append(r)
-                if progress is not None:
-                    progress(1)
+    rows = run_pool(run_occlusion_episode, eps, workers, progress)
     return {"summary": summarize(rows), "hide_at_s": hide_at, "hide_s": hide_s, "episodes": rows}
 
 
@@ -157,11 +144,5 @@ def plot(result: dict, path: Path) -> Path:
 
 def write_outputs(result: dict, out: Path, meta: dict) -> dict[str, str]:
     """occlusion.json (summary, per-episode rows and how they were made), occlusion.md and occlusion.png."""
-    import json
-
-    out.mkdir(parents=True, exist_ok=True)
-    files = {"json": out / "occlusion.json", "markdown": out / "occlusion.md", "plot": out / "occlusion.png"}
-    files["json"].write_text(json.dumps({**meta, "table": "occlusion", "result": result}, indent=2) + "\n")
-    files["markdown"].write_text(markdown(result, meta["planner"]))
-    plot(result, files["plot"])
-    return {k: str(v) for k, v in files.items()}
+    return save_outputs("occlusion", result, out, meta, markdown(result, meta["planner"]),
+                        lambda path: plot(result, path))
