@@ -2,17 +2,11 @@
 
 from __future__ import annotations
 
-import socket
 import time
 
+from msgs.ports import free_port  # noqa: F401  (re-exported for the tests)
+
 WAIT = 10.0  # s: deadline for what must happen; a test fails only if it never does
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def wait_for(predicate, timeout: float = WAIT) -> bool:

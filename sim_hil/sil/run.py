@@ -18,7 +18,6 @@ import logging
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -33,6 +32,7 @@ import numpy as np
 from msgs import keys
 from msgs.errors import ConfigError
 from msgs.messages import FormationPlan, RobotMode, RobotReport, TargetStatus
+from msgs.ports import free_port
 from msgs.zenoh_session import QueryError, TypedSubscriber, ZenohSettings, open_session, query_json
 from onboard.core import OnboardConfig
 from sim_hil.metrics import episode_metrics
@@ -76,12 +76,6 @@ class SilConfig:
     # s: when no robot has reported the target TRACKING for this long, the operator designates it again at
     # its true position (`follow-fleet target --at X Y`), as a person watching the fleet would; None: never
     redesignate_after: float | None = None
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def endpoint() -> str:

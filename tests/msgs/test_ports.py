@@ -1,0 +1,15 @@
+"""Listener ports below the kernel's ephemeral range, so no outgoing connection can take one between the
+pick and the listener's bind."""
+
+import socket
+
+from msgs.ports import _ephemeral_low, free_port
+
+
+def test_ports_lie_below_the_ephemeral_range_are_bindable_and_never_repeat():
+    ports = [free_port() for _ in range(50)]
+    assert len(set(ports)) == 50
+    assert all(1024 <= p < _ephemeral_low() for p in ports)
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", ports[-1]))  # free: nothing holds it
+
