@@ -50,6 +50,16 @@ The velocity check and the LOST rule, over 80 episodes with the target hidden fr
 which a robot tracked someone else 5 -> 1 (hidden from t = 3 s) and 9 -> 1 (from t = 9 s); re-acquired
 within 2 s 72 -> 72 and 59 -> 58 of 80. With them and coast_jump 1.5 m instead of 0.8: wrong 3 and 2,
 re-acquired within 2 s 74 and 67 of 80.
+Two rules more (docs/faults.md, eighth look), found by tracing the 13 of those 80 episodes (from t = 9 s) not
+re-acquired within 2 s; in 8 of them the prediction lay within 1.5 m of the target coming out, in plain view:
+- no track, the target's or a distractor's, takes a body farther than `coast_jump` from its prediction: a
+  known pedestrian's track, unseen for seconds with a velocity that few scans had not settled, had a gate
+  metres wide, took the target's body as it came out, and made it a known object for good (seed 256: the
+  prediction 0.03 m off the target, never re-acquired);
+- a body counts as covering the predicted target (`_occluders`) only while the prediction's position std is
+  at most that test's own margin, 2 target radii: after seconds hidden the target itself came out in front of
+  its prediction and was refused as its own occluder (seed 245: 0.9 m off, std 1.2 m).
+With them, re-acquired within 2 s 77 (from 3 s) and 75 (from 9 s) of 80, wrong tracks in 2 and 1 episodes.
 A visible track (seen in the last scan) shares out as before. A LOST track that the fleet's estimate
 re-designates keeps its distractors, and the designation takes neither a body known not to be the target in
 view nor, while one of the target's shape lies within designate_radius, a body of another shape.
@@ -578,17 +588,21 @@ class TargetTracker:
 
     def _occluders(self, cands: np.ndarray, sensor: np.ndarray) -> np.ndarray:
         """(M,) True for candidates standing between the sensor and the predicted target, covering it: the
-        thing that hides the target is not the target (a pedestrian crossing the line of sight)."""
+        thing that hides the target is not the target (a pedestrian crossing the line of sight). Only while
+        the prediction's position std is at most the test's own margin (2 target radii): after seconds
+        hidden the target itself comes out in front of its prediction (fast fleet, crowd seed 245: 0.9 m
+        off, std 1.2 m), and it is not behind anything there."""
         pred = self.kf.x[:2]
         ray = pred - sensor
         dist = float(np.hypot(*ray))
-        if dist < 1e-6:
+        margin = 2.0 * self.cfg.target_radius
+        if dist < 1e-6 or float(np.linalg.eigvalsh(self.kf.P[:2, :2])[-1]) > margin**2:
             return np.zeros(len(cands), dtype=bool)
         u = ray / dist
         rel = cands - sensor
         along = rel @ u
         across = np.abs(rel @ np.array([-u[1], u[0]]))
-        return (along < dist - 2.0 * self.cfg.target_radius) & (across < 2.0 * self.cfg.target_radius)
+        return (along < dist - margin) & (across < margin)
 
     def _moves_like_target(self, dis: Distractors) -> np.ndarray:
         """(N,) which distractor tracks have a settled velocity estimate (std per axis at most
@@ -644,9 +658,11 @@ class TargetTracker:
         d2[self._occluders(cands, sensor)] = np.inf
         d2[d2 > self.cfg.gate_chi2] = np.inf
         in_gate = np.isfinite(d2)
-        others = self.distractors.mahalanobis2(cands)
-        others[others > self.cfg.gate_chi2] = np.inf
         dis = self.distractors
+        others = dis.mahalanobis2(cands)
+        others[others > self.cfg.gate_chi2] = np.inf
+        gap = cands[None, :, :] - dis.x[:, None, :2]
+        others[np.hypot(gap[..., 0], gap[..., 1]) > self.cfg.coast_jump] = np.inf  # module docstring
         if coasting:
             # see the module docstring: the bodies in view keep theirs; the hidden target takes a body of
             # its shape that appeared in its gate, kept that shape and moves as the target did, or, until it

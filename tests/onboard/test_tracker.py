@@ -302,6 +302,33 @@ def test_a_lost_track_leaves_a_body_seen_beside_the_target_to_its_own_track():
         assert est.status is not TargetStatus.TRACKING and abs(est.y) < 0.05
 
 
+def test_a_known_pedestrian_out_of_view_does_not_take_the_target_coming_out_far_from_it():
+    # a pedestrian 2 m from the standing target comes into view in the target's last scan, is seen for 0.3 s
+    # more, then goes out of view too; when the track is LOST the target comes out where it stood, 2 m from
+    # the pedestrian's prediction, inside its gate (wide: three scans did not settle its velocity). A known
+    # object, the body would be its for good: the fast fleet's crowd lost the target so (seed 256)
+    trk = TargetTracker(CFG)
+    trk.designate(np.array([3.0, 0.0]))
+    for k in range(10):
+        trk.step([arc([3.0, 0.0])], SENSOR, 0.1 * k)
+    trk.step([arc([3.0, 0.0]), arc([3.0, 2.0])], SENSOR, 1.0)
+    for k in range(11, 14):
+        trk.step([arc([3.0, 2.0])], SENSOR, 0.1 * k)
+    for k in range(14, 42):
+        trk.step([], SENSOR, 0.1 * k)
+    assert trk.status(4.1) is TargetStatus.LOST
+    k, est = _first_tracking(trk, [arc([3.0, 0.0])], 4.2)
+    assert k in SETTLING and np.hypot(est.x - 3.0, est.y) < 0.05
+
+
+def test_the_target_coming_out_in_front_of_an_uncertain_prediction_is_taken_back():
+    # after 4 s hidden the prediction's std is metres: a body coming out 0.8 m in front of it, on the line of
+    # sight, is not a pedestrian covering the target (fast fleet, crowd seed 245)
+    trk, t = _coasting_track(4.0)
+    k, est = _first_tracking(trk, [arc([2.2, 0.0])], t)
+    assert k in SETTLING and np.hypot(est.x - 2.2, est.y) < 0.05
+
+
 def test_a_body_that_walks_into_a_coasting_gate_from_outside_is_not_taken():
     # first seen while the target was hidden, but 1.5 m off its prediction: it walked in, it did not come out
     trk, t = _coasting_track(1.0)
