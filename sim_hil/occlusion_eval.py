@@ -12,7 +12,9 @@ than `WRONG_M` from it is on someone else (or on nothing); none is expected whil
 
 Per episode: `reacquire_s`, the first step after the hide at which a robot's TRACKING estimate is on the
 target; `plan_reacquire_s`, the first plan after the hide whose target is TRACKING; `wrong_robot_s`,
-robot-seconds of TRACKING estimates on someone else (during and after the hide).
+robot-seconds of TRACKING estimates on someone else (during and after the hide); `target_contacts`, robot
+steps in contact with the target while it was hidden (no lidar sees it then, but it is there: the hide makes
+it transparent, and a robot can drive into it, which no real wall would let happen; docs/faults.md).
 """
 
 from __future__ import annotations
@@ -53,12 +55,14 @@ def run_occlusion_episode(ep: OcclusionEpisode) -> dict:
     w = ff.world
     end = ep.hide_at + ep.hide_s
     reacquire = plan_reacquire = None
-    wrong_steps = 0
+    wrong_steps = contacts = 0
     for _ in range(int(round((end + AFTER_S) / w.dt))):
         now = w.time
         ff.hide_target = ep.hide_at <= now < end
         poses, target = w.robot_poses, w.target_pose[:2].copy()
         step = ff.step()
+        if ff.hide_target:
+            contacts += sum(kind == "target" for _, kind in step.info.collision_kinds)
         for out, pose in zip(step.outputs, poses, strict=True):
             est = out.report.target
             if est is None or est.status is not TargetStatus.TRACKING:
@@ -73,7 +77,7 @@ def run_occlusion_episode(ep: OcclusionEpisode) -> dict:
                 and step.plan.target.status is TargetStatus.TRACKING:
             plan_reacquire = now - end
     return {"seed": ep.seed, "reacquire_s": reacquire, "plan_reacquire_s": plan_reacquire,
-            "wrong_robot_s": wrong_steps * w.dt}
+            "wrong_robot_s": wrong_steps * w.dt, "target_contacts": contacts}
 
 
 def summarize(rows: list[dict]) -> dict:
@@ -88,6 +92,7 @@ def summarize(rows: list[dict]) -> dict:
         "reacquire_p90_s": float(np.percentile(times, 90)) if times else math.nan,
         "wrong_track_rate": sum(r["wrong_robot_s"] > 0 for r in rows) / n if n else 0.0,
         "wrong_robot_s_mean": float(np.mean([r["wrong_robot_s"] for r in rows])) if n else 0.0,
+        "hidden_contact_rate": sum(r["target_contacts"] > 0 for r in rows) / n if n else 0.0,
         "bound_s": REACQUIRE_BOUND_S,
     }
 
@@ -106,12 +111,12 @@ def markdown(result: dict, planner: str) -> str:
         f"Planner: {planner}. Target hidden from every lidar for {result['hide_s']:g} s from "
         f"t = {result['hide_at_s']:g} s, {SCENE}, 3 robots, potential field.", "",
         "| episodes | re-acquired | within 2 s | median | p90 | episodes with a wrong track | "
-        "wrong robot-seconds per episode |",
-        "|---|---|---|---|---|---|---|",
+        "wrong robot-seconds per episode | episodes with a robot touching the hidden target |",
+        "|---|---|---|---|---|---|---|---|",
         f"| {s['episodes']} | {100 * s['reacquired_rate']:.1f} % "
         f"| {100 * s['reacquired_within_bound_rate']:.1f} % | {s['reacquire_median_s']:.2f} s "
         f"| {s['reacquire_p90_s']:.2f} s | {100 * s['wrong_track_rate']:.1f} % "
-        f"| {s['wrong_robot_s_mean']:.2f} s |", ""])
+        f"| {s['wrong_robot_s_mean']:.2f} s | {100 * s['hidden_contact_rate']:.1f} % |", ""])
 
 
 def plot(result: dict, path: Path) -> Path:

@@ -9,15 +9,16 @@ from sim_hil.evaluation import SHIPPED_MODEL
 from sim_hil.occlusion_eval import OcclusionEpisode, run_occlusion_episode, summarize
 
 
-def _row(seed, reacquire, wrong):
-    return {"seed": seed, "reacquire_s": reacquire, "plan_reacquire_s": reacquire, "wrong_robot_s": wrong}
+def _row(seed, reacquire, wrong, contacts=0):
+    return {"seed": seed, "reacquire_s": reacquire, "plan_reacquire_s": reacquire, "wrong_robot_s": wrong,
+            "target_contacts": contacts}
 
 
 def test_the_summary_counts_late_and_missing_reacquisitions_and_episodes_with_a_wrong_track():
-    s = summarize([_row(0, 0.4, 0.0), _row(1, 3.0, 0.0), _row(2, None, 1.5), _row(3, 0.6, 0.2)])
+    s = summarize([_row(0, 0.4, 0.0), _row(1, 3.0, 0.0), _row(2, None, 1.5, contacts=3), _row(3, 0.6, 0.2)])
     assert s["episodes"] == 4 and s["reacquired_rate"] == 0.75 and s["reacquired_within_bound_rate"] == 0.5
     assert math.isclose(s["reacquire_median_s"], 0.6) and s["wrong_track_rate"] == 0.5
-    assert math.isclose(s["wrong_robot_s_mean"], 0.425)
+    assert math.isclose(s["wrong_robot_s_mean"], 0.425) and s["hidden_contact_rate"] == 0.25
 
 
 def test_a_hidden_target_is_found_again_and_nobody_else_is_tracked_meanwhile():
