@@ -596,7 +596,9 @@ class TargetTracker:
         ray = pred - sensor
         dist = float(np.hypot(*ray))
         margin = 2.0 * self.cfg.target_radius
-        if dist < 1e-6 or float(np.linalg.eigvalsh(self.kf.P[:2, :2])[-1]) > margin**2:
+        (a, b), (_, d) = self.kf.P[:2, :2].tolist()
+        largest = 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)  # the 2 x 2 covariance's larger eigenvalue
+        if dist < 1e-6 or largest > margin**2:
             return np.zeros(len(cands), dtype=bool)
         u = ray / dist
         rel = cands - sensor
