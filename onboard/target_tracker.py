@@ -151,7 +151,8 @@ class TrackerConfig:
     )
     coast_jump: float = param(
         1.5,
-        "largest distance between a coasting track's prediction and the candidate that re-acquires it",
+        "largest distance between a coasting track's prediction and the candidate that re-acquires it, and "
+        "between any distractor track's prediction and the candidate it takes",
         "m",
         lo=0.05,
         hi=10.0,
