@@ -72,6 +72,14 @@ class Distractors:
         s_inv = _inv2(self.P[:, :2, :2] + self.r)
         return np.einsum("nmi,nij,nmj->nm", y, s_inv, y)
 
+    def gated(self, cands: np.ndarray, chi2: float, reach: float) -> np.ndarray:
+        """`mahalanobis2`, inf where a candidate lies beyond the chi-square gate `chi2` of a track or farther
+        than `reach` from its prediction (a track unseen for seconds has a gate metres wide)."""
+        d2 = self.mahalanobis2(cands)
+        gap = cands[None, :, :] - self.x[:, None, :2]
+        d2[(d2 > chi2) | (np.hypot(gap[..., 0], gap[..., 1]) > reach)] = np.inf
+        return d2
+
     def log_det(self) -> np.ndarray:
         """(N,) ln det S of each track's innovation covariance S = P_xy + R."""
         s = self.P[:, :2, :2] + self.r

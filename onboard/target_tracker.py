@@ -597,9 +597,7 @@ class TargetTracker:
         ray = pred - sensor
         dist = float(np.hypot(*ray))
         margin = 2.0 * self.cfg.target_radius
-        (a, b), (_, d) = self.kf.P[:2, :2].tolist()
-        largest = 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)  # the 2 x 2 covariance's larger eigenvalue
-        if dist < 1e-6 or largest > margin**2:
+        if dist < 1e-6 or _largest_eigenvalue(self.kf.P[:2, :2]) > margin**2:
             return np.zeros(len(cands), dtype=bool)
         u = ray / dist
         rel = cands - sensor
@@ -662,10 +660,7 @@ class TargetTracker:
         d2[d2 > self.cfg.gate_chi2] = np.inf
         in_gate = np.isfinite(d2)
         dis = self.distractors
-        others = dis.mahalanobis2(cands)
-        others[others > self.cfg.gate_chi2] = np.inf
-        gap = cands[None, :, :] - dis.x[:, None, :2]
-        others[np.hypot(gap[..., 0], gap[..., 1]) > self.cfg.coast_jump] = np.inf  # module docstring
+        others = dis.gated(cands, self.cfg.gate_chi2, self.cfg.coast_jump)  # reach: module docstring
         if coasting:
             # see the module docstring: the bodies in view keep theirs; the hidden target takes a body of
             # its shape that appeared in its gate, kept that shape and moves as the target did, or, until it
@@ -716,7 +711,7 @@ class TargetTracker:
         if self.kf is None or self.status(stamp) is TargetStatus.LOST:
             if not measured:
                 return False
-            spread = math.sqrt(self.cfg.gate_chi2 * max(float(np.linalg.eigvalsh(0.5 * (r + r.T))[-1]), 0.0))
+            spread = math.sqrt(self.cfg.gate_chi2 * max(_largest_eigenvalue(r), 0.0))
             self.designate(z, keep_distractors=True, radius=self.cfg.redesignate_margin + spread)
             return False
         self.predict(stamp)
@@ -749,6 +744,13 @@ class TargetTracker:
         return TargetEstimate(
             now, float(x[0]), float(x[1]), float(x[2]), float(x[3]), p, self.status(now), "odom"
         )
+
+
+def _largest_eigenvalue(p: np.ndarray) -> float:
+    """The larger eigenvalue of a 2 x 2 covariance (of its symmetric part), closed form: np.linalg.eigvalsh's
+    per-call overhead is most of its time at this size."""
+    (a, b), (c, d) = p.tolist()
+    return 0.5 * (a + d) + math.hypot(0.5 * (a - d), 0.5 * (b + c))
 
 
 def _one_per_body(centres: np.ndarray, radius: float) -> tuple[np.ndarray, list[int]]:

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import time
 
-from msgs.ports import free_port  # noqa: F401  (re-exported for the tests)
-
 WAIT = 10.0  # s: deadline for what must happen; a test fails only if it never does
 
 

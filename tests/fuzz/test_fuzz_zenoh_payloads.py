@@ -20,8 +20,9 @@ from msgs.messages import (
     TargetEstimate,
     TargetStatus,
 )
+from msgs.ports import free_port
 from msgs.zenoh_session import TypedSubscriber, ZenohSettings, open_session
-from tests.loopback import free_port, wait_for
+from tests.loopback import wait_for
 
 FLEET = "fuzz"
 N_RANDOM = 150  # random payloads per source, besides the structured ones below

@@ -15,6 +15,7 @@ from msgs import keys, wire
 from msgs.errors import ConfigError
 from msgs.geometry import Pose2D
 from msgs.messages import CommandKind, FleetCommand, RobotMode, RobotReport
+from msgs.ports import free_port
 from msgs.zenoh_session import (
     QueryError,
     RobotPresence,
@@ -27,7 +28,7 @@ from msgs.zenoh_session import (
     serve_json,
     zenoh_config,
 )
-from tests.loopback import WAIT, free_port, wait_for
+from tests.loopback import WAIT, wait_for
 
 FLEET = "test"
 

@@ -27,6 +27,7 @@ from msgs.messages import (
     TargetEstimate,
     TargetStatus,
 )
+from msgs.ports import free_port
 from msgs.zenoh_session import (
     RobotPresence,
     TypedPublisher,
@@ -38,7 +39,7 @@ from msgs.zenoh_session import (
     serve_json,
     zenoh_config,
 )
-from tests.loopback import WAIT, free_port, wait_for
+from tests.loopback import WAIT, wait_for
 
 TLS_DIR = Path(__file__).resolve().parents[2] / "systemd" / "tls"
 SHIPPED = {role: TLS_DIR / f"zenoh-{role}-tls.json5" for role in ("robot", "coordinator", "operator")}
