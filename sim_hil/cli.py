@@ -119,7 +119,7 @@ def add_eval(sub) -> None:
     p = sub.add_parser("eval", help="the paper's tables in the fast simulator: JSON, markdown and plots")
     p.add_argument("--table", choices=("formation", "local", "overall", "occlusion"), required=True,
                    help="formation: Table I; local: Table II; overall: Table III; occlusion: the target "
-                        "hidden from every lidar (sim_hil.occlusion_eval)")
+                        "behind a wall from every lidar (sim_hil.occlusion_eval)")
     p.add_argument("--episodes", type=int, default=50, help="episodes per cell")
     p.add_argument("--seed", type=int, default=0, help="episode k of every cell runs with seed S + k")
     p.add_argument("--planner", choices=("auto", "policy", "classical"), default="auto",

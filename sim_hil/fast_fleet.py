@@ -94,7 +94,8 @@ class FastFleet:
         self._reports: dict[str, bytes] = {}  # newest report per robot, as received
         self._plan_wire: bytes | None = None  # the newest plan, in flight to the robots
         self._steps = 0
-        self.hide_target = False  # True: every lidar sees the world without the target (a wall between)
+        # True: a wall between every lidar and the target (World.scan_ranges_target_behind_wall)
+        self.hide_target = False
 
     @property
     def time(self) -> float:
@@ -123,7 +124,7 @@ class FastFleet:
         plan = decode(self._plan_wire, FormationPlan) if self._plan_wire is not None else None
         self._plan_wire = None
         target = plan.target if plan is not None else None
-        ranges = w.scan_ranges_without_target() if self.hide_target else None
+        ranges = w.scan_ranges_target_behind_wall() if self.hide_target else None
         pending = [core.sense(w.scan(i, ranges), w.wheel_state(i), plan, target, now)
                    for i, core in enumerate(self.robots)]
         commands = self._plan_commands(pending)

@@ -3,18 +3,19 @@ fleet, over many seeded episodes: how soon the team finds the target again, and 
 someone else for it.
 
 Each episode runs the crowd scene with the shipped policy and the potential-field coordinator (Table III's
-"ours"); from `hide_at` for `hide_s` seconds no lidar sees the target (`World.scan_ranges_without_target`, as
-the SIL's `target-occlude` fault does with real processes). Every step, each robot's report that says
-TRACKING is judged by where its estimate lies in the world: the robot's reported pose and target (both in the
-fleet frame) give the target relative to the robot, and the robot's true pose puts that in the world, so the
-robots' odometry drift does not count. An estimate within `RIGHT_M` of the true target is on it; one farther
-than `WRONG_M` from it is on someone else (or on nothing); none is expected while the target is hidden.
+"ours"); from `hide_at` for `hide_s` seconds a wall stands between every lidar and the target
+(`World.scan_ranges_target_behind_wall`, as the SIL's `target-occlude` fault does with real processes).
+Every step, each robot's report that says TRACKING is judged by where its estimate lies in the world: the
+robot's reported pose and target (both in the fleet frame) give the target relative to the robot, and the
+robot's true pose puts that in the world, so the robots' odometry drift does not count. An estimate within
+`RIGHT_M` of the true target is on it; one farther than `WRONG_M` from it is on someone else (or on
+nothing); none is expected while the target is hidden.
 
 Per episode: `reacquire_s`, the first step after the hide at which a robot's TRACKING estimate is on the
 target; `plan_reacquire_s`, the first plan after the hide whose target is TRACKING; `wrong_robot_s`,
 robot-seconds of TRACKING estimates on someone else (during and after the hide); `target_contacts`, robot
-steps in contact with the target while it was hidden (no lidar sees it then, but it is there: the hide makes
-it transparent, and a robot can drive into it, which no real wall would let happen; docs/faults.md).
+steps in contact with the target while it was hidden (the walls are only in the lidars' scans: a robot that
+drove through the wall it sees would touch the target; none is expected).
 """
 
 from __future__ import annotations

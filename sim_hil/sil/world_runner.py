@@ -4,10 +4,9 @@ command from its emulated motor controllers and handing back its encoder reading
 If a step is late (a loaded machine), the next one is not hurried: the world keeps its own time and the
 runner counts the overruns, so a slow host shows as `late_steps`, never as a faster world.
 
-`hide_target(True)` renders every lidar as if a wall stood between it and the target (the `target-occlude`
-fault): the target stays in the world, walking and colliding as before, but no beam returns from it; a beam
-that would hit it returns from whatever lies behind, with the same noise drawn for it, until
-`hide_target(False)`.
+`hide_target(True)` renders every lidar with a wall between it and the target (the `target-occlude` fault,
+`World.scan_ranges_target_behind_wall`): the target stays in the world, walking and colliding as before, but
+each lidar sees a wall in its place, square to its line to the target, until `hide_target(False)`.
 """
 
 from __future__ import annotations
@@ -90,7 +89,7 @@ class WorldRunner:
 
     def _publish_sensors(self) -> None:
         w = self.world
-        ranges = w.scan_ranges_without_target() if self.target_hidden else w.scan_ranges()
+        ranges = w.scan_ranges_target_behind_wall() if self.target_hidden else w.scan_ranges()
         for i, rig in enumerate(self.rigs):
             rig.scans.update(ranges[i])
             ws = w.wheel_state(i)

@@ -14,6 +14,11 @@ from sim_hil.world.geometry import StaticMap
 from sim_hil.world.raycast import scan_batch
 from sim_hil.world.specs import RobotSpec
 
+# m: the wall `scan_ranges_target_behind_wall` puts between each lidar and the target: wider than any body the
+# tracker takes for the target (tracker.max_width, 0.8 m), and no wider, for a wider wall hides more of the
+# people around the target (1.6 m: 11 of 80 occlusion episodes with a wrong track, docs/faults.md ninth look)
+WALL_WIDTH = 1.0
+
 if TYPE_CHECKING:
     from sim_hil.scenarios.model import Scenario
 
@@ -63,28 +68,45 @@ class World:
         """(R, beams) float32 ranges of every robot's lidar now (inf = no return)."""
         return self.batch.scan_ranges()[0]
 
-    def scan_ranges_without_target(self) -> np.ndarray:
-        """`scan_ranges` with no return from the target, as if a wall stood between it and every lidar: a
-        beam whose first return was the target's body returns from what lies behind it (plus the noise the
-        world drew for the beam; a dropout stays a dropout). The target still walks and collides."""
+    def scan_ranges_target_behind_wall(self, width: float = WALL_WIDTH) -> np.ndarray:
+        """`scan_ranges` with the target behind a wall: each lidar sees, in place of the target, a flat wall
+        `width` wide, square to its line of sight to the target's centre and touching the target's near side
+        (so it hides the target from that lidar wherever the robot goes). A beam the wall stops returns from
+        it; the others are unchanged (each beam keeps the noise the world drew for it; a dropout stays a
+        dropout). Only the lidars see the walls: the target still walks and collides, but a robot would
+        have to pass through the wall it sees to touch it."""
         b = self.batch
         lidar = self.robot_spec.lidar
         circles, n_circles, owner = b.body_circles()
-        hidden = circles.copy()
-        hidden[:, b.pillars.shape[1], 2] = 0.0  # the target, the first agent after the pillars: r 0 is absent
-        geometry = (b.sensor_poses(), b.segments, b.n_segments)
+        R = self.n_robots
+        sensors = b.sensor_poses()[0]
+        target = circles[0, b.pillars.shape[1]]  # the target, the first agent after the pillars
+        away = target[:2] - sensors[:, :2]
+        away /= np.maximum(np.hypot(*away.T), 1e-9)[:, None]
+        middle = target[:2] - target[2] * away
+        along = 0.5 * width * np.stack([-away[:, 1], away[:, 0]], axis=1)
+        # one world per robot: the scene, the bodies and that robot's own wall (the raycaster's batch axis)
+        n = int(b.n_segments[0])
+        segments = np.empty((R, n + 1, 4))
+        segments[:, :n] = b.segments[0, :n]
+        segments[:, n] = np.concatenate([middle - along, middle + along], axis=1)
+        own = np.where(owner[0] == np.arange(R)[:, None], 0, -1)  # robot i's body, robot 0 of world i
         beams = (lidar.angle_min, lidar.angle_increment, lidar.beams, lidar.range_max)
-        seen = scan_batch(*geometry, circles, n_circles, owner, *beams)[0]
-        behind = scan_batch(*geometry, hidden, n_circles, owner, *beams)[0]
+        seen = scan_batch(sensors[None], b.segments[:1], b.n_segments[:1], circles[:1], n_circles[:1],
+                          owner[:1], *beams)[0]
+        walled = scan_batch(sensors[:, None], segments, np.full(R, n + 1), np.repeat(circles[:1], R, 0),
+                            np.repeat(n_circles[:1], R), own, *beams)[:, 0]
         ranges = self.scan_ranges().copy()
-        target = behind > seen
-        ranges[target] += behind[target] - seen[target]
-        ranges[ranges > lidar.range_max] = np.inf
+        wall = walled < seen
+        # each beam's noise as the world drew it (inf: a dropout, which stays one)
+        noise = np.subtract(ranges, seen, out=np.zeros_like(ranges), where=np.isfinite(seen))
+        ranges[wall] = walled[wall] + noise[wall]
+        ranges[(ranges < lidar.range_min) | (ranges > lidar.range_max)] = np.inf
         return ranges
 
     def scan(self, i: int, ranges: np.ndarray | None = None) -> LaserScan:
         """Robot i's lidar at `time`, in its `laser` frame (mount: robot_spec.lidar.mount). `ranges`: (R,
-        beams) to use instead of `scan_ranges()` (`scan_ranges_without_target()`)."""
+        beams) to use instead of `scan_ranges()` (`scan_ranges_target_behind_wall()`)."""
         lidar = self.robot_spec.lidar
         return LaserScan(
             stamp=self.time,

@@ -10,6 +10,7 @@ from msgs.geometry import Pose2D
 from sim_hil.scenarios import load_scenario, parse_scenario
 from sim_hil.scenarios.loader import SHIPPED
 from sim_hil.world import KINDS, BatchWorld, EncoderSpec, LidarSpec, RobotSpec, World
+from sim_hil.world.world import WALL_WIDTH
 
 QUIET_LIDAR = LidarSpec(noise_std=0.0, dropout_prob=0.0)
 EXACT = RobotSpec(lidar=QUIET_LIDAR, encoders=EncoderSpec(noise_std=0.0, slip_std=0.0, radius_error_std=0.0))
@@ -216,16 +217,33 @@ def test_lidar_reads_a_wall_and_the_target_at_their_distance_from_the_mount():
     assert scan.frame_id == "laser" and scan.stamp == w.time and len(scan.ranges) == 360
 
 
-def test_without_the_target_its_beams_return_from_what_lies_behind_it_and_the_others_are_unchanged():
-    sc = scene(target={"start": [0.0, -1.5, 0.0], "speed": 0.0})
+def test_behind_a_wall_each_lidar_sees_its_own_wall_square_to_its_line_to_the_target():
+    # robot 0 at the origin, robot 1 at (-1.5, -1.5) facing +x; the target (r = 0.25) at (0, -1.5): robot 0
+    # sees it straight to its right, robot 1 straight ahead. Each lidar's wall touches the target's near side,
+    # square to that lidar's line to the target's centre, WALL_WIDTH wide.
+    robots = [{"pose": [0.0, 0.0, 0.0]}, {"pose": [-1.5, -1.5, 0.0]}]
+    sc = scene(target={"start": [0.0, -1.5, 0.0], "speed": 0.0}, robots=robots)
     w = World(sc, seed=0, robot_spec=EXACT)
-    seen, hidden = w.scan_ranges()[0], w.scan_ranges_without_target()[0]
-    right = int(np.argmin(np.abs(w.scan(0).angles() + math.pi / 2)))
-    assert seen[right] < 1.5 and hidden[right] > 1.9  # past the target's body, to the wall 2 m away
-    changed = np.flatnonzero(hidden != seen)
-    assert right in changed and len(changed) <= 25  # the target spans about 19 degrees at 1.5 m
-    np.testing.assert_array_equal(w.scan(0, w.scan_ranges_without_target()).ranges, hidden)
-    np.testing.assert_array_equal(w.scan_ranges()[0], seen)  # the world itself is unchanged
+    seen, walled = w.scan_ranges().copy(), w.scan_ranges_target_behind_wall()
+    angles = w.scan(0).angles()
+    target = np.array([0.0, -1.5])
+    for i, sensor in enumerate(w.batch.sensor_poses()[0]):
+        changed = np.flatnonzero(walled[i] != seen[i])
+        a = sensor[2] + angles[changed]
+        hits = sensor[:2] + walled[i, changed, None] * np.stack([np.cos(a), np.sin(a)], axis=1)
+        away = (target - sensor[:2]) / np.hypot(*(target - sensor[:2]))
+        depth = (hits - sensor[:2]) @ away  # along the line to the target: the wall's plane
+        across = (hits - sensor[:2]) @ np.array([-away[1], away[0]])
+        assert np.allclose(depth, np.hypot(*(target - sensor[:2])) - 0.25, atol=1e-3), i
+        assert np.all(np.abs(across) <= WALL_WIDTH / 2 + 1e-3), i
+        assert np.abs(across).max() >= WALL_WIDTH / 2 - 0.05, i  # the wall's whole width, no wider
+        assert np.all(walled[i, changed] < seen[i, changed]), i  # nothing seen through it
+    right, ahead = int(np.argmin(np.abs(angles + math.pi / 2))), int(np.argmin(np.abs(angles)))
+    d = math.hypot(1.5, 0.05)  # robot 0's mount (x = 0.05) to the target; its beam down hits the wall aslant
+    assert walled[0, right] == pytest.approx((d - 0.25) * d / 1.5, abs=1e-3)
+    assert walled[1, ahead] == pytest.approx(1.5 - 0.05 - 0.25, abs=1e-3)
+    np.testing.assert_array_equal(w.scan(0, walled).ranges, walled[0])
+    np.testing.assert_array_equal(w.scan_ranges(), seen)  # the world itself is unchanged
 
 
 def test_lidar_noise_and_dropouts_follow_the_spec():
