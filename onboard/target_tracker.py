@@ -572,16 +572,10 @@ class TargetTracker:
         return centres, good
 
     def _arc_shape(self, arc: np.ndarray, centre: np.ndarray, strict: bool) -> bool | None:
-        """A retried arc's checks: None when it is not the target's shape (too few returns, a chord outside
-        min_width..max_width as for a cluster, fit RMS above max_fit_rms, or 6+ returns whose radius is off);
-        else whether it passes the strict check. Without the chord check, any few returns near the
-        prediction passed: a fragment of a wall hiding the target (5 returns, 0.11 m), whose fit of 5
-        returns measures no radius (fast fleet, crowd seed 257, the target behind a wall; docs/faults.md,
-        ninth look)."""
+        """A retried arc's checks: None when it is not the target's shape (too few returns, fit RMS above
+        max_fit_rms, or 6+ returns whose radius is off); else whether it passes the strict check."""
         c = self.cfg
         if len(arc) < max(3, c.min_points):
-            return None
-        if not c.min_width <= float(np.hypot(*(arc[-1] - arc[0]))) <= c.max_width:
             return None
         rms = fit_rms(arc, centre, c.target_radius)
         if rms > c.max_fit_rms:

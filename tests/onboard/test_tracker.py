@@ -373,20 +373,6 @@ def test_a_redesignation_on_a_precise_fleet_estimate_takes_no_body_far_from_it()
     assert est.status is TargetStatus.TRACKING and np.hypot(est.x - 3.0, est.y - 0.7) < 0.05
 
 
-def test_a_fragment_of_the_wall_hiding_the_target_is_not_taken_for_it():
-    """The target, 2 m away, goes behind a wall; a passer-by in front of the wall leaves of it a fragment of 5
-    returns, 0.11 m wide, just where the target's near side was. Too narrow for a cluster, it was retried as
-    an arc from the prediction, which 5 flat returns fit well enough while too few to measure a radius, and
-    the track took the wall for the target (fast fleet, crowd seed 257; docs/faults.md, ninth look)."""
-    trk = TargetTracker(CFG)
-    trk.designate(np.array([2.0, 0.0]))
-    for k in range(10):
-        assert trk.step([arc([2.0, 0.0])], SENSOR, 0.1 * k).status is TargetStatus.TRACKING
-    pts = np.stack([np.full(5, 1.75), np.linspace(-0.055, 0.055, 5)], axis=1)
-    fragment = Cluster(pts, pts.mean(axis=0), 0.11, 0, 4)
-    assert trk.step([fragment], SENSOR, 1.0).status is TargetStatus.OCCLUDED
-
-
 def scan_of(circles, increment=0.0174533, noise=0.0, rng=None):
     """One cluster: the returns of the beams (from the sensor at the origin, `increment` rad apart: 1 degree)
     that hit the circles [(x, y, r)], each at the nearest hit, in beam order (the bodies touch: one

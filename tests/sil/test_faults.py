@@ -135,12 +135,12 @@ def test_zenoh_link_cut_robot_declared_lost_within_the_lease_and_rejoins(tmp_pat
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=False, reason=(
-    "in 3 of 62 runs r2 drove into the hidden target (the hide makes it transparent to every lidar, not "
-    "walled off) and the team did not re-acquire it before the run ended (docs/faults.md, eighth look)"))
+    "in 4 of 80 runs behind the wall the team had not found the target 2 s after the hide (no contact; "
+    "docs/faults.md, ninth look)"))
 def test_target_occluded_the_fleet_searches_around_its_estimate_and_reacquires(tmp_path):
     """The plan's robot positions keep a coasting track off the formation's robots (docs/faults.md, sixth
-    look); a re-acquisition later than REACQUIRE_BOUND remains, after a robot drove into the hidden target
-    (57 of 62 runs passed at the eighth look)."""
+    look); a re-acquisition later than REACQUIRE_BOUND remains (76 of 80 runs passed behind the ninth
+    look's wall; 57 of 62 with the transparent target before it)."""
     def reacquired(sil) -> bool:
         """The first TRACKING plan after the occlusion came a second ago: the track has settled on the body
         it took (the end error is judged then, against the truth at the last plan's stamp)."""
