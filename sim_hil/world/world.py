@@ -16,7 +16,8 @@ from sim_hil.world.specs import RobotSpec
 
 # m: the wall `scan_ranges_target_behind_wall` puts between each lidar and the target: wider than any body the
 # tracker takes for the target (tracker.max_width, 0.8 m), and no wider, for a wider wall hides more of the
-# people around the target (1.6 m: 11 of 80 occlusion episodes with a wrong track, docs/faults.md ninth look)
+# people around the target (1.6 m: found within 2 s in 73 instead of 76 of 80 episodes, docs/faults.md ninth
+# look)
 WALL_WIDTH = 1.0
 
 if TYPE_CHECKING:
@@ -72,9 +73,9 @@ class World:
         """`scan_ranges` with the target behind a wall: each lidar sees, in place of the target, a flat wall
         `width` wide, square to its line of sight to the target's centre and touching the target's near side
         (so it hides the target from that lidar wherever the robot goes). A beam the wall stops returns from
-        it; the others are unchanged (each beam keeps the noise the world drew for it; a dropout stays a
-        dropout). Only the lidars see the walls: the target still walks and collides, but a robot would
-        have to pass through the wall it sees to touch it."""
+        it, with the noise the world drew for the beam (none where the beam had no return; a dropout stays a
+        dropout); the others are unchanged. Only the lidars see the walls: the target still walks and
+        collides, but a robot would have to pass through the wall it sees to touch it."""
         b = self.batch
         lidar = self.robot_spec.lidar
         circles, n_circles, owner = b.body_circles()
