@@ -109,7 +109,7 @@ def occlusion_table(episodes: int, seed: int, model_path: str, hide_at: float = 
 def markdown(result: dict, planner: str) -> str:
     s = result["summary"]
     return "\n".join([
-        f"Planner: {planner}. Target hidden from every lidar for {result['hide_s']:g} s from "
+        f"Planner: {planner}. Target behind a wall from every lidar for {result['hide_s']:g} s from "
         f"t = {result['hide_at_s']:g} s, {SCENE}, 3 robots, potential field.", "",
         "| episodes | re-acquired | within 2 s | median | p90 | episodes with a wrong track | "
         "wrong robot-seconds per episode | episodes with a robot touching the hidden target |",

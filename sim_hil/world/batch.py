@@ -98,7 +98,7 @@ class BatchWorld:
         self._wheel_scale = np.ones((B, R, 2))
         self._episodes: list[_Episode | None] = [None] * B
         self._alloc(*self._needs(scenarios))
-        self._scan_cache: np.ndarray | None = None
+        self._scan_cache: tuple[np.ndarray, np.ndarray] | None = None  # (noise-free, noisy) ranges
         for b, sc in enumerate(scenarios):
             self.reset(b, sc)
 
@@ -426,6 +426,13 @@ class BatchWorld:
         Computed once per step (the first call draws the noise) and the same array is returned until the next
         step or reset; do not write into it.
         """
+        return self._scans()[1]
+
+    def scan_ranges_noise_free(self) -> np.ndarray:
+        """(B, R, beams) float32: the ranges `scan_ranges` drew its noise and dropouts on (cached alike)."""
+        return self._scans()[0]
+
+    def _scans(self) -> tuple[np.ndarray, np.ndarray]:
         if self._scan_cache is not None:
             return self._scan_cache
         lidar = self.robot_spec.lidar
@@ -443,14 +450,15 @@ class BatchWorld:
             lidar.range_max,
         )
         shape = ranges.shape[1:]
+        noisy = np.empty_like(ranges)
         for b, rng in enumerate(self._rng_lidar):
             noise = rng.standard_normal(shape, dtype=np.float32)
             drop = rng.random(shape, dtype=np.float32) < lidar.dropout_prob
             row = ranges[b] + np.float32(lidar.noise_std) * noise
             row[drop | (row < lidar.range_min) | (row > lidar.range_max)] = np.inf
-            ranges[b] = row
-        self._scan_cache = ranges
-        return ranges
+            noisy[b] = row
+        self._scan_cache = (ranges, noisy)
+        return self._scan_cache
 
     def wheel_states(self) -> list[list[WheelState]]:
         """[b][i] encoder reading of robot i in world b (cumulative wheel angles, rad; speeds, rad/s)."""

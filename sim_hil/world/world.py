@@ -76,32 +76,26 @@ class World:
         it, with the noise the world drew for the beam (none where the beam had no return; a dropout stays a
         dropout); the others are unchanged. Only the lidars see the walls: the target still walks and
         collides, but a robot would have to pass through the wall it sees to touch it."""
-        b = self.batch
         lidar = self.robot_spec.lidar
-        circles, n_circles, owner = b.body_circles()
-        R = self.n_robots
-        sensors = b.sensor_poses()[0]
-        target = circles[0, b.pillars.shape[1]]  # the target, the first agent after the pillars
-        away = target[:2] - sensors[:, :2]
+        sensors = self.batch.sensor_poses()[0]
+        target = self.target_pose[:2]
+        away = target - sensors[:, :2]
         away /= np.maximum(np.hypot(*away.T), 1e-9)[:, None]
-        middle = target[:2] - target[2] * away
+        middle = target - self.target_radius * away
         along = 0.5 * width * np.stack([-away[:, 1], away[:, 0]], axis=1)
-        # one world per robot: the scene, the bodies and that robot's own wall (the raycaster's batch axis)
-        n = int(b.n_segments[0])
-        segments = np.empty((R, n + 1, 4))
-        segments[:, :n] = b.segments[0, :n]
-        segments[:, n] = np.concatenate([middle - along, middle + along], axis=1)
-        own = np.where(owner[0] == np.arange(R)[:, None], 0, -1)  # robot i's body, robot 0 of world i
-        beams = (lidar.angle_min, lidar.angle_increment, lidar.beams, lidar.range_max)
-        seen = scan_batch(sensors[None], b.segments[:1], b.n_segments[:1], circles[:1], n_circles[:1],
-                          owner[:1], *beams)[0]
-        walled = scan_batch(sensors[:, None], segments, np.full(R, n + 1), np.repeat(circles[:1], R, 0),
-                            np.repeat(n_circles[:1], R), own, *beams)[:, 0]
+        walls = np.concatenate([middle - along, middle + along], axis=1)  # (R, 4), robot i's wall in row i
+        # each lidar against its own wall only (one world each on the raycaster's batch axis); the rest of the
+        # scene is in the world's noise-free ranges
+        R = len(sensors)
+        to_wall = scan_batch(sensors[:, None], walls[:, None], np.ones(R), np.zeros((R, 0, 3)), np.zeros(R),
+                             np.zeros((R, 0)), lidar.angle_min, lidar.angle_increment, lidar.beams,
+                             lidar.range_max)[:, 0]
+        seen = self.batch.scan_ranges_noise_free()[0]
         ranges = self.scan_ranges().copy()
-        wall = walled < seen
+        wall = to_wall < seen
         # each beam's noise as the world drew it (inf: a dropout, which stays one)
         noise = np.subtract(ranges, seen, out=np.zeros_like(ranges), where=np.isfinite(seen))
-        ranges[wall] = walled[wall] + noise[wall]
+        ranges[wall] = to_wall[wall] + noise[wall]
         ranges[(ranges < lidar.range_min) | (ranges > lidar.range_max)] = np.inf
         return ranges
 
