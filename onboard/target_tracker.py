@@ -44,7 +44,17 @@ passer-by in it was taken for the target (issue 9: 4 of 5 SIL runs). So a coasti
   without this the single robot's following score fell from 79.8 to 72.5 % (Table III, 50 episodes). A LOST
   track no longer competes: after seconds unseen its gate is wide, and it took such pedestrians;
 - leaves the bodies in view to their own tracks: a distractor track that was seen in the last scan keeps its
-  body whatever the target's gate says (tier 0), unless it is a come-back body.
+  body whatever the target's gate says (tier 0), unless it is a come-back body;
+- once LOST, keeps its own spot: a distractor track out of view that is not a come-back body takes no body
+  within 2 target radii of the prediction that lies nearer the prediction than its own; the body gets a new
+  track, born in the gate, and the rules above judge it. In the SIL's occlusion (5 s behind a wall, in the
+  crowd) all three robots lost the target so: a known pedestrian's track, out of view for 0.4-0.8 s, or a
+  track first seen outside the gate, took the target coming out 0.07-0.16 m from each robot's prediction,
+  and the body was someone else's for good (docs/faults.md, tenth look). Over the whole gate instead of the
+  spot, the fast fleet's crowd re-acquired within 2 s 63 instead of 71 of 80 episodes hidden from t = 9 s
+  (tracking someone else in 20 instead of 10); from the first coasting scan instead of from LOST, the SIL
+  test failed 2 of 21 runs, both with the fleet's estimate pulled off the target during the hide, a failure
+  the 120 runs before had not shown.
 The velocity check and the LOST rule, over 80 episodes with the target hidden from every lidar for 5 s
 (`follow-sim eval --table occlusion --episodes 80 --seed 200`, docs/faults.md, seventh look): episodes in
 which a robot tracked someone else 5 -> 1 (hidden from t = 3 s) and 9 -> 1 (from t = 9 s); re-acquired
@@ -664,13 +674,21 @@ class TargetTracker:
         if coasting:
             # see the module docstring: the bodies in view keep theirs; the hidden target takes a body of
             # its shape that appeared in its gate, kept that shape and moves as the target did, or, until it
-            # is LOST, competes with an object that went out of view beside it
+            # is LOST, competes with an object that went out of view beside it; once it is LOST, a track out
+            # of view leaves a body on the target's spot, nearer the target's prediction than its own, to a
+            # new track
+            lost = unseen > self.cfg.lost_timeout
             comeback = dis.born_in_gate & ~dis.coexisted & (dis.shape >= 1) & self._moves_like_target(dis)
             in_view = (dis.seen >= previous) & ~comeback
             rival = dis.coexisted & ~in_view & ~comeback
             ally = self._near_allies(cands, allies)
-            takeable = comeback | rival if unseen <= self.cfg.lost_timeout else comeback
+            takeable = comeback if lost else comeback | rival
             d2[~(shaped & np.isfinite(others[takeable]).any(axis=0)) | ally] = np.inf
+            if lost:
+                off = np.hypot(*(cands - self.kf.x[:2]).T)
+                spot = in_gate & (off <= 2.0 * self.cfg.target_radius)
+                own = np.hypot(*(cands[None, :, :] - dis.x[:, None, :2]).transpose(2, 0, 1))
+                others[(~in_view & ~comeback)[:, None] & spot[None, :] & (off[None, :] < own)] = np.inf
             tier = np.append(1, np.where(in_view, 0, np.where(rival, 1, 2)))
         else:
             tier = np.append(0, np.where(dis.coexisted, 0, 1))

@@ -286,8 +286,9 @@ def test_a_body_coming_out_in_the_gate_but_moving_unlike_the_target_is_not_taken
 def test_a_lost_track_leaves_a_body_seen_beside_the_target_to_its_own_track():
     # a pedestrian walks past the standing target at 0.4 m/s, seen beside it; the target goes out of view,
     # then the pedestrian; when the target's track is LOST the pedestrian comes back, turned round, nearer
-    # the target's prediction than its own: a known object, it is not taken (the likelihood would take it:
-    # the lost track's wide gate costs less than the pedestrian's 1.3 m miss)
+    # the target's prediction than its own but beside the target's spot (0.56 m, more than two target radii,
+    # from it): a known object, it is not taken (the likelihood would take it: the lost track's wide gate
+    # costs less than the pedestrian's 1.2 m miss)
     trk = TargetTracker(CFG)
     trk.designate(np.array([3.0, 0.0]))
     for k in range(10):
@@ -298,8 +299,29 @@ def test_a_lost_track_leaves_a_body_seen_beside_the_target_to_its_own_track():
         trk.step([], SENSOR, 0.1 * k)
     assert trk.status(4.1) is TargetStatus.LOST
     for k in range(42, 52):
-        est = trk.step([arc([3.1, 0.3])], SENSOR, 0.1 * k)
+        est = trk.step([arc([3.1, 0.55])], SENSOR, 0.1 * k)
         assert est.status is not TargetStatus.TRACKING and abs(est.y) < 0.05
+
+
+def test_a_known_pedestrian_out_of_view_does_not_take_the_target_coming_out_on_its_spot():
+    # a pedestrian seen beside the standing target walks towards the target's spot at 0.3 m/s; the target
+    # goes out of view, then the pedestrian, 0.45 m from the spot. When the track is LOST the target comes
+    # out where it stood, 0.31 m from the pedestrian's prediction, inside its gate: the pedestrian's track
+    # would take it, and a known object's body is never the target's (the SIL's occlusion: three robots'
+    # out-of-view tracks took the target coming out 0.07-0.16 m from their predictions, docs/faults.md,
+    # tenth look). On the target's spot and nearer the target's prediction than its own, the body gets a
+    # track of its own instead
+    trk = TargetTracker(CFG)
+    trk.designate(np.array([3.0, 0.0]))
+    for k in range(10):
+        trk.step([arc([3.0, 0.0]), arc([3.3, 1.2 - 0.03 * k])], SENSOR, 0.1 * k)
+    for k in range(10, 26):
+        trk.step([arc([3.3, 1.2 - 0.03 * k])], SENSOR, 0.1 * k)
+    for k in range(26, 42):
+        trk.step([], SENSOR, 0.1 * k)
+    assert trk.status(4.1) is TargetStatus.LOST and len(trk.distractors) == 1
+    k, est = _first_tracking(trk, [arc([3.0, 0.0])], 4.2)
+    assert k in SETTLING and np.hypot(est.x - 3.0, est.y) < 0.05
 
 
 def test_a_known_pedestrian_out_of_view_does_not_take_the_target_coming_out_far_from_it():
