@@ -134,13 +134,11 @@ def test_zenoh_link_cut_robot_declared_lost_within_the_lease_and_rejoins(tmp_pat
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "in 6 of 120 runs behind the wall the team had not found the target 2 s after the hide (no contact; "
-    "docs/faults.md, ninth look)"))
 def test_target_occluded_the_fleet_searches_around_its_estimate_and_reacquires(tmp_path):
     """The plan's robot positions keep a coasting track off the formation's robots (docs/faults.md, sixth
-    look); a re-acquisition later than REACQUIRE_BOUND remains (114 of 120 runs passed behind the ninth
-    look's wall; 57 of 62 with the transparent target before it)."""
+    look); once a robot's track is LOST, tracks out of view leave the body on its spot to a new track (tenth
+    look: 80 of 80 runs re-acquired within 0.48-0.79 s, against 114 of 120 runs within REACQUIRE_BOUND
+    before it)."""
     def reacquired(sil) -> bool:
         """The first TRACKING plan after the occlusion came a second ago: the track has settled on the body
         it took (the end error is judged then, against the truth at the last plan's stamp)."""
