@@ -51,10 +51,10 @@ passer-by in it was taken for the target (issue 9: 4 of 5 SIL runs). So a coasti
   crowd) all three robots lost the target so: a known pedestrian's track, out of view for 0.4-0.8 s, or a
   track first seen outside the gate, took the target coming out 0.07-0.16 m from each robot's prediction,
   and the body was someone else's for good (docs/faults.md, tenth look). Over the whole gate instead of the
-  spot, the fast fleet's crowd re-acquired within 2 s 63 instead of 71 of 80 episodes hidden from t = 9 s
-  (tracking someone else in 20 instead of 10); from the first coasting scan instead of from LOST, the SIL
-  test failed 2 of 21 runs, both with the fleet's estimate pulled off the target during the hide, a failure
-  the 120 runs before had not shown.
+  spot (and from the first coasting scan), the fast fleet's crowd re-acquired within 2 s 63 instead of 71 of
+  80 episodes hidden from t = 9 s (tracking someone else in 20 instead of 10); on the spot but from the
+  first coasting scan instead of from LOST, the SIL test failed 2 of 21 runs, both with the fleet's estimate
+  pulled off the target during the hide, a failure the 120 runs before had not shown.
 The velocity check and the LOST rule, over 80 episodes with the target hidden from every lidar for 5 s
 (`follow-sim eval --table occlusion --episodes 80 --seed 200`, docs/faults.md, seventh look): episodes in
 which a robot tracked someone else 5 -> 1 (hidden from t = 3 s) and 9 -> 1 (from t = 9 s); re-acquired
