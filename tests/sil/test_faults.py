@@ -137,8 +137,7 @@ def test_zenoh_link_cut_robot_declared_lost_within_the_lease_and_rejoins(tmp_pat
 def test_target_occluded_the_fleet_searches_around_its_estimate_and_reacquires(tmp_path):
     """The plan's robot positions keep a coasting track off the formation's robots (docs/faults.md, sixth
     look); once a robot's track is LOST, tracks out of view leave the body on its spot to a new track (tenth
-    look: 80 of 80 runs re-acquired within 0.48-0.79 s, against 114 of 120 runs within REACQUIRE_BOUND
-    before it)."""
+    look: 100 of 100 runs passed, re-acquired 0.41-0.80 s after the hide; 114 of 120 before it)."""
     def reacquired(sil) -> bool:
         """The first TRACKING plan after the occlusion came a second ago: the track has settled on the body
         it took (the end error is judged then, against the truth at the last plan's stamp)."""
