@@ -665,7 +665,8 @@ class TargetTracker:
         r = self.kf.R
         d2 = self._mahalanobis2_all(cands, r)
         reach = self.cfg.coast_jump if coasting else self.cfg.max_jump
-        d2[np.hypot(*(cands - self.kf.x[:2]).T) > reach] = np.inf
+        off = np.hypot(*(cands - self.kf.x[:2]).T)  # each candidate's distance from the prediction
+        d2[off > reach] = np.inf
         d2[self._occluders(cands, sensor)] = np.inf
         d2[d2 > self.cfg.gate_chi2] = np.inf
         in_gate = np.isfinite(d2)
@@ -685,7 +686,6 @@ class TargetTracker:
             takeable = comeback if lost else comeback | rival
             d2[~(shaped & np.isfinite(others[takeable]).any(axis=0)) | ally] = np.inf
             if lost:
-                off = np.hypot(*(cands - self.kf.x[:2]).T)
                 spot = in_gate & (off <= 2.0 * self.cfg.target_radius)
                 own = np.hypot(*(cands[None, :, :] - dis.x[:, None, :2]).transpose(2, 0, 1))
                 others[(~in_view & ~comeback)[:, None] & spot[None, :] & (off[None, :] < own)] = np.inf
