@@ -118,6 +118,14 @@ class RobotReport:
     safety_reason: str = ""
     faults: tuple[str, ...] = ()
     rearms: int = 0  # motor watchdog trips the robot recovered from by itself since it started
+    estopped: bool = False  # a fleet ESTOP is latched (it may hide behind mode FAULT; see mode_text)
+
+    @property
+    def mode_text(self) -> str:
+        """The mode with every latched condition: "ESTOP+FAULT" for a faulted robot the fleet e-stopped."""
+        if self.estopped and self.mode is not RobotMode.ESTOP:
+            return f"ESTOP+{self.mode.name}"
+        return self.mode.name
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -133,6 +141,7 @@ class FormationPlan:
     robot_ids: tuple[str, ...]
     goals: np.ndarray  # (N, 2) float64
     robot_positions: np.ndarray = field(default_factory=lambda: _empty(np.float64, (0, 2)))  # (K, 2)
+    epoch: int = 0  # u64
 
     def goal_for(self, robot_id: str) -> np.ndarray | None:
         try:

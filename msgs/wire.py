@@ -3,8 +3,9 @@
     header (8 bytes): magic b"SF" | version u8 | type u8 | body_length u32     (all little-endian)
     body:             the message's fields in declaration order, see docs/protocol.md
 
-`decode` checks the magic, version, type, exact length, a size cap, enum values, finiteness and shapes, and
-raises `DecodeError` with a message that says what was wrong. It never raises anything else.
+`decode` checks the magic, version, type, exact length, a size cap, enum values, finiteness and shapes, then
+every value's physical range (msgs.validate), and raises `DecodeError` with a message that says what was
+wrong and `field` naming where. It never raises anything else.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import struct
 
 import numpy as np
 
+from msgs import validate
 from msgs.errors import DecodeError
 from msgs.geometry import Pose2D
 from msgs.messages import (
@@ -30,7 +32,7 @@ from msgs.messages import (
 )
 
 MAGIC = b"SF"
-VERSION = 3  # 2: FormationPlan.robot_positions; 3: RobotReport.rearms
+VERSION = 4  # 2: FormationPlan.robot_positions; 3: RobotReport.rearms; 4: plan epoch, report estopped
 HEADER = struct.Struct("<2sBBI")
 MAX_MESSAGE_BYTES = 1 << 20  # 1 MiB: a 100-robot plan or a 4096-beam scan fit many times over
 MAX_STRING_BYTES = 255
@@ -69,6 +71,9 @@ class _Writer:
     def u32(self, v: int) -> None:
         self.parts.append(struct.pack("<I", v))
 
+    def u64(self, v: int) -> None:
+        self.parts.append(struct.pack("<Q", v))
+
     def string(self, s: str) -> None:
         b = s.encode("utf-8")
         if len(b) > MAX_STRING_BYTES:
@@ -99,7 +104,7 @@ class _Reader:
     def _take(self, n: int, field: str) -> memoryview:
         if self.pos + n > len(self.buf):
             raise DecodeError(f"{self.what}: truncated at {field} (need {n} bytes at offset {self.pos}, "
-                              f"have {len(self.buf) - self.pos})")
+                              f"have {len(self.buf) - self.pos})", field)
         out = self.buf[self.pos:self.pos + n]
         self.pos += n
         return out
@@ -107,7 +112,7 @@ class _Reader:
     def f64(self, field: str, finite: bool = True) -> float:
         (v,) = struct.unpack("<d", self._take(8, field))
         if finite and not math.isfinite(v):
-            raise DecodeError(f"{self.what}: {field} is not finite ({v})")
+            raise DecodeError(f"{self.what}: {field} is not finite ({v})", field)
         return v
 
     def f64s(self, fields: tuple[str, ...]) -> tuple[float, ...]:
@@ -118,7 +123,7 @@ class _Reader:
         values = _F64S[n].unpack_from(self.buf, self.pos)
         if not all(map(math.isfinite, values)):
             bad = next(i for i, v in enumerate(values) if not math.isfinite(v))
-            raise DecodeError(f"{self.what}: {fields[bad]} is not finite ({values[bad]})")
+            raise DecodeError(f"{self.what}: {fields[bad]} is not finite ({values[bad]})", fields[bad])
         self.pos += 8 * n
         return values
 
@@ -129,35 +134,45 @@ class _Reader:
         (v,) = struct.unpack("<I", self._take(4, field))
         return v
 
+    def u64(self, field: str) -> int:
+        (v,) = struct.unpack("<Q", self._take(8, field))
+        return v
+
+    def flag(self, field: str) -> bool:
+        v = self.u8(field)
+        if v not in (0, 1):
+            raise DecodeError(f"{self.what}: {field}={v} must be 0 or 1", field)
+        return v == 1
+
     def string(self, field: str) -> str:
         n = self.u8(field)
         try:
             return bytes(self._take(n, field)).decode("utf-8")
         except UnicodeDecodeError as exc:
-            raise DecodeError(f"{self.what}: {field} is not valid UTF-8") from exc
+            raise DecodeError(f"{self.what}: {field} is not valid UTF-8", field) from exc
 
     def enum(self, cls, field: str):
         v = self.u8(field)
         try:
             return cls(v)
         except ValueError as exc:
-            raise DecodeError(f"{self.what}: {field}={v} is not a valid {cls.__name__}") from exc
+            raise DecodeError(f"{self.what}: {field}={v} is not a valid {cls.__name__}", field) from exc
 
     def array(self, dtype: str, field: str, cols: int = 1, allow_posinf: bool = False) -> np.ndarray:
         rows = self.u32(field)
         if rows > MAX_ARRAY_LEN:
-            raise DecodeError(f"{self.what}: {field} has {rows} rows, more than {MAX_ARRAY_LEN}")
+            raise DecodeError(f"{self.what}: {field} has {rows} rows, more than {MAX_ARRAY_LEN}", field)
         itemsize = np.dtype(dtype).itemsize
         raw = self._take(rows * cols * itemsize, field)
         arr = np.frombuffer(raw, dtype=dtype).astype(dtype.lstrip("<"), copy=True)
         bad = np.isnan(arr) | (np.isinf(arr) & ~(allow_posinf & (arr > 0)))
         if bad.any():
-            raise DecodeError(f"{self.what}: {field} holds {int(bad.sum())} non-finite value(s)")
+            raise DecodeError(f"{self.what}: {field} holds {int(bad.sum())} non-finite value(s)", field)
         return arr.reshape(rows, cols) if cols > 1 else arr
 
     def end(self) -> None:
         if self.pos != len(self.buf):
-            raise DecodeError(f"{self.what}: {len(self.buf) - self.pos} trailing byte(s)")
+            raise DecodeError(f"{self.what}: {len(self.buf) - self.pos} trailing byte(s)", "body_length")
 
 
 # --- per-message bodies -------------------------------------------------------------------------------------
@@ -213,6 +228,7 @@ def _write_body(w: _Writer, m) -> None:
         for f in m.faults:
             w.string(f)
         w.u32(m.rearms)
+        w.u8(1 if m.estopped else 0)
     elif isinstance(m, FormationPlan):
         w.f64(m.stamp)
         w.u32(m.seq)
@@ -225,6 +241,7 @@ def _write_body(w: _Writer, m) -> None:
             w.string(rid)
         w.array(m.goals, "<f8", cols=2)
         w.array(m.robot_positions, "<f8", cols=2)
+        w.u64(m.epoch)
     elif isinstance(m, FleetCommand):
         w.f64(m.stamp)
         w.u8(int(m.kind))
@@ -241,11 +258,12 @@ def _read_body(r: _Reader, kind: type):
         ranges = r.array("<f4", "ranges", allow_posinf=True)
         intens = r.array("<f4", "intensities")
         if intens.size not in (0, ranges.size):
-            raise DecodeError(f"LaserScan: {intens.size} intensities for {ranges.size} ranges")
+            raise DecodeError(f"LaserScan: {intens.size} intensities for {ranges.size} ranges", "intensities")
         if not (0.0 <= rmin < rmax):
-            raise DecodeError(f"LaserScan: range_min {rmin} / range_max {rmax} are not 0 <= min < max")
+            raise DecodeError(f"LaserScan: range_min {rmin} / range_max {rmax} are not 0 <= min < max",
+                              "range_min")
         if (ranges < 0).any():
-            raise DecodeError("LaserScan: negative range")
+            raise DecodeError("LaserScan: negative range", "ranges")
         return LaserScan(s, amin, ainc, rmin, rmax, ranges, intens, tinc, st, frame)
     if kind is WheelState:
         return WheelState(*(r.f64(n) for n in ("stamp", "left_position", "right_position",
@@ -262,14 +280,13 @@ def _read_body(r: _Reader, kind: type):
         pose = _r_pose(r, "pose")
         v, w = r.f64("v"), r.f64("w")
         mode = r.enum(RobotMode, "mode")
-        has_target = r.u8("has_target")
-        if has_target not in (0, 1):
-            raise DecodeError(f"RobotReport: has_target={has_target} must be 0 or 1")
-        target = _r_target(r) if has_target else None
+        target = _r_target(r) if r.flag("has_target") else None
         points = r.array("<f4", "scan_points", cols=2)
         reason = r.string("safety_reason")
         faults = tuple(r.string(f"faults[{i}]") for i in range(r.u8("fault_count")))
-        return RobotReport(rid, stamp, pose, v, w, mode, target, points, reason, faults, r.u32("rearms"))
+        rearms = r.u32("rearms")
+        return RobotReport(rid, stamp, pose, v, w, mode, target, points, reason, faults, rearms,
+                           r.flag("estopped"))
     if kind is FormationPlan:
         stamp = r.f64("stamp")
         seq = r.u32("seq")
@@ -277,18 +294,19 @@ def _read_body(r: _Reader, kind: type):
         target = _r_target(r)
         n = r.u32("robot_count")
         if n > MAX_ARRAY_LEN:
-            raise DecodeError(f"FormationPlan: robot_count {n} exceeds {MAX_ARRAY_LEN}")
+            raise DecodeError(f"FormationPlan: robot_count {n} exceeds {MAX_ARRAY_LEN}", "robot_count")
         ids = tuple(r.string(f"robot_ids[{i}]") for i in range(n))
         goals = r.array("<f8", "goals", cols=2)
         if len(goals) != n:
-            raise DecodeError(f"FormationPlan: {len(goals)} goals for {n} robots")
+            raise DecodeError(f"FormationPlan: {len(goals)} goals for {n} robots", "goals")
         positions = r.array("<f8", "robot_positions", cols=2)
-        return FormationPlan(stamp, seq, mode, target, ids, goals.reshape(n, 2), positions.reshape(-1, 2))
+        return FormationPlan(stamp, seq, mode, target, ids, goals.reshape(n, 2), positions.reshape(-1, 2),
+                             r.u64("epoch"))
     if kind is FleetCommand:
         stamp = r.f64("stamp")
         cmd = r.enum(CommandKind, "kind")
         return FleetCommand(stamp, cmd, r.string("robot_id"), r.f64("x"), r.f64("y"))
-    raise DecodeError(f"no decoder for {kind.__name__}")
+    raise DecodeError(f"no decoder for {kind.__name__}", "type")
 
 
 def encode(message) -> bytes:
@@ -304,27 +322,31 @@ def encode(message) -> bytes:
     return HEADER.pack(MAGIC, VERSION, type_id, len(body)) + body
 
 
-def decode(payload: bytes | bytearray | memoryview, expect: type | None = None):
-    """bytes -> message. Raises DecodeError (only) for anything malformed; `expect` pins the message type."""
+def decode(payload: bytes | bytearray | memoryview, expect: type | None = None,
+           limits: validate.Limits = validate.DEFAULT_LIMITS):
+    """bytes -> a validated message. Raises DecodeError (only) for anything malformed or out of `limits`
+    (msgs.validate), with `field` naming the field at fault; `expect` pins the message type."""
     buf = bytes(payload)
     if len(buf) > MAX_MESSAGE_BYTES:
-        raise DecodeError(f"payload of {len(buf)} bytes exceeds the {MAX_MESSAGE_BYTES} cap")
+        raise DecodeError(f"payload of {len(buf)} bytes exceeds the {MAX_MESSAGE_BYTES} cap", "body_length")
     if len(buf) < HEADER.size:
-        raise DecodeError(f"payload of {len(buf)} bytes is shorter than the {HEADER.size}-byte header")
+        raise DecodeError(f"payload of {len(buf)} bytes is shorter than the {HEADER.size}-byte header",
+                          "header")
     magic, version, type_id, length = HEADER.unpack_from(buf)
     if magic != MAGIC:
-        raise DecodeError(f"bad magic {magic!r}, expected {MAGIC!r}")
+        raise DecodeError(f"bad magic {magic!r}, expected {MAGIC!r}", "magic")
     if version != VERSION:
-        raise DecodeError(f"unsupported wire version {version}, this build speaks {VERSION}")
+        raise DecodeError(f"unsupported wire version {version}, this build speaks {VERSION}", "version")
     kind = _TYPES.get(type_id)
     if kind is None:
-        raise DecodeError(f"unknown message type {type_id}")
+        raise DecodeError(f"unknown message type {type_id}", "type")
     if expect is not None and kind is not expect:
-        raise DecodeError(f"expected {expect.__name__}, got {kind.__name__}")
+        raise DecodeError(f"expected {expect.__name__}, got {kind.__name__}", "type", "wrong_type")
     if length != len(buf) - HEADER.size:
         have = len(buf) - HEADER.size
-        raise DecodeError(f"{kind.__name__}: header says {length} body bytes, payload has {have}")
+        raise DecodeError(f"{kind.__name__}: header says {length} body bytes, payload has {have}",
+                          "body_length")
     r = _Reader(buf[HEADER.size:], kind.__name__)
     msg = _read_body(r, kind)
     r.end()
-    return msg
+    return validate.check(msg, limits)

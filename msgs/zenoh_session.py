@@ -5,8 +5,9 @@ scouting off, and a 1 s transport lease with 4 keep-alives per lease, so a peer 
 a cable, a frozen process) is declared dead, and its liveliness tokens withdrawn, within about 1 s. A peer
 that exits or is killed closes its TCP link and is noticed at once.
 
-Callbacks from zenoh run on zenoh's own threads. Nothing here lets an exception escape into them: a malformed
-payload is counted per source key, logged once per source and dropped; a failing handler is logged.
+Callbacks from zenoh run on zenoh's own threads. Nothing here lets an exception escape into them: a payload
+that does not decode and validate is counted per source key and reason (msgs.rejections) and dropped; a
+failing handler is logged.
 """
 
 from __future__ import annotations
@@ -14,16 +15,16 @@ from __future__ import annotations
 import json
 import logging
 import threading
-from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
 import zenoh
 
-from msgs import keys, wire
+from msgs import keys, validate, wire
 from msgs.config import param
 from msgs.errors import ConfigError, DecodeError
+from msgs.rejections import Rejections
 
 log = logging.getLogger(__name__)
 
@@ -49,6 +50,8 @@ class ZenohSettings:
     lease: float = param(1.0, "a peer silent for this long is declared dead and its tokens withdrawn", "s",
                          lo=0.1, hi=60.0)
     keep_alive: int = param(4, "keep-alive messages sent per lease period", lo=1, hi=20)
+    insecure: bool = param(False, "allow `follow-onboard run` / `follow-fleet run` without mutual TLS and an "
+                                  "access-control list (docs/security.md); only for a bench or a simulation")
     connect_retry_max: float = param(1.0, "longest wait between two tries of an unanswered connect endpoint",
                                      "s", lo=0.05, hi=60.0)
 
@@ -134,20 +137,26 @@ class TypedPublisher:
 
 
 class TypedSubscriber(Generic[T]):
-    """Subscribes to `key_expr`, decodes every payload as `kind` and calls `on_message(key, message)`.
+    """Subscribes to `key_expr`, decodes every payload as `kind` within `limits` and calls
+    `on_message(key, message)`.
 
-    Malformed payloads (anything `msgs.wire.decode` rejects, or the wrong message type) are dropped and
-    counted per source key; the first one from each source is logged. `on_message` runs on a zenoh thread:
-    keep it short (store the message, set an event) and do the work in your own loop.
+    A payload `msgs.wire.decode` rejects (malformed, the wrong type, a value out of range) is dropped and
+    counted in `rejections` (shared by the process's receivers, or this subscriber's own) under its source
+    key and reason; `on_reject(key, error)` hears of it too. `on_message` runs on a zenoh thread: keep it
+    short (store the message, set an event) and do the work in your own loop.
     """
 
     def __init__(self, session: zenoh.Session, key_expr: str, kind: type[T],
-                 on_message: Callable[[str, T], None]) -> None:
+                 on_message: Callable[[str, T], None], limits: validate.Limits = validate.DEFAULT_LIMITS,
+                 rejections: Rejections | None = None,
+                 on_reject: Callable[[str, DecodeError], None] | None = None) -> None:
         self.key_expr = key_expr
         self.kind = kind
+        self.limits = limits
+        self.rejections = rejections if rejections is not None else Rejections()
         self._on_message = on_message
+        self._on_reject = on_reject
         self._lock = threading.Lock()
-        self._malformed: Counter[str] = Counter()
         self._received = 0
         self._sub = session.declare_subscriber(key_expr, self._on_sample)
 
@@ -156,31 +165,31 @@ class TypedSubscriber(Generic[T]):
             return
         source = str(sample.key_expr)
         try:
-            message = wire.decode(sample.payload.to_bytes(), expect=self.kind)
+            message = wire.decode(sample.payload.to_bytes(), expect=self.kind, limits=self.limits)
         except DecodeError as exc:
-            with self._lock:
-                self._malformed[source] += 1
-                first = self._malformed[source] == 1
-            if first:
-                log.warning("malformed payload dropped key=%s expect=%s error=%s (further ones from this "
-                            "source are counted, not logged)", source, self.kind.__name__, exc)
+            reason = f"{exc.reason}:{exc.field}" if exc.reason == "out_of_range" else exc.reason
+            self.rejections.count(source, reason, f"expect={self.kind.__name__} error={exc}")
+            if self._on_reject is not None:
+                self._call(self._on_reject, source, exc)
             return
         with self._lock:
             self._received += 1
+        self._call(self._on_message, source, message)
+
+    def _call(self, handler: Callable[[str, Any], None], source: str, arg: Any) -> None:
         try:
-            self._on_message(source, message)
+            handler(source, arg)
         except Exception:  # an escaping exception would end up in zenoh's thread; log it with its traceback
             log.exception("message handler failed key=%s type=%s", source, self.kind.__name__)
 
     @property
     def malformed(self) -> dict[str, int]:
-        """Dropped payloads so far, per source key."""
-        with self._lock:
-            return dict(self._malformed)
+        """Rejected payloads so far per source key (of every receiver sharing `rejections`)."""
+        return self.rejections.snapshot()["by_key"]
 
     @property
     def received(self) -> int:
-        """Well-formed messages delivered so far."""
+        """Valid messages delivered so far."""
         with self._lock:
             return self._received
 

@@ -148,13 +148,13 @@ def _wheel_bias(text: str) -> tuple[str, float]:
 
 def _run(args: argparse.Namespace) -> int:
     from msgs.errors import ConfigError
-    from sim_hil.sil.run import SilConfig, format_result, run_sil
+    from sim_hil.sil.run import SilConfig, StartupError, format_result, run_sil
 
     cfg = SilConfig(scenario=args.scenario, robots=args.robots, seed=args.seed, out=Path(args.out),
                     model="auto" if args.model is None else args.model, world_hz=args.world_hz,
                     fleet_mode=args.mode, record_mcap=not args.no_record, faults=tuple(args.fault),
                     wheel_bias=dict(args.wheel_bias), soak_warmup=args.soak_warmup,
-                    redesignate_after=args.redesignate_after)
+                    redesignate_after=args.redesignate_after, startup_timeout=args.ready_timeout)
 
     def progress(text: str) -> None:
         print(f"[follow-sim run] {text}", file=sys.stderr, flush=True)
@@ -164,14 +164,29 @@ def _run(args: argparse.Namespace) -> int:
     except ConfigError as exc:  # and ScenarioError: a bad scenario, fault or robot name
         print(f"follow-sim run: {exc}", file=sys.stderr)
         return 2
+    except StartupError as exc:  # the fleet did not come up; its processes are stopped already
+        print(f"follow-sim run: the fleet did not start: {exc}", file=sys.stderr)
+        print(json.dumps(exc.details))
+        return 3
     progress(format_result(result))
     print(json.dumps(result))
     return 0 if result["clean_exit"] else 1
 
 
+RUN_EXIT_CODES = """exit codes:
+  0  the run finished and every process exited cleanly; the metrics JSON is the last stdout line
+  1  the run finished but some process did not exit cleanly (the metrics JSON says which)
+  2  a bad scenario, fault or robot name
+  3  the fleet did not start: a process exited during start-up, or not every process was ready within
+     --ready-timeout (too many robots for this machine?). The last stdout line is then
+     {"error": ..., "not_ready": {NAME: {"running", "returncode", "status", "log_tail"}}, "ready": [...],
+      "run_dir": ...}; every process is stopped."""
+
+
 def add_run(sub) -> None:
     p = sub.add_parser("run", help="the process-level SIL: real follow-onboard and follow-fleet processes "
-                                   "against emulated devices, the world in real time; metrics JSON last")
+                                   "against emulated devices, the world in real time; metrics JSON last",
+                       formatter_class=argparse.RawDescriptionHelpFormatter, epilog=RUN_EXIT_CODES)
     p.add_argument("--scenario", default="crowd", help="a shipped name or a path to a scenario .toml")
     p.add_argument("--robots", type=int, default=None, help="override the scenario's robot count")
     p.add_argument("--duration", type=float, default=30.0, help="measured run, wall seconds")
@@ -183,6 +198,8 @@ def add_run(sub) -> None:
     p.add_argument("--mode", default="potential", choices=("potential", "fixed", "single"),
                    help="the coordinator's formation mode")
     p.add_argument("--world-hz", type=float, default=20.0, help="world steps per second (>= 10)")
+    p.add_argument("--ready-timeout", type=float, default=60.0, metavar="S",
+                   help="every process up and every robot holding a plan within S s, or exit code 3")
     p.add_argument("--no-record", action="store_true", help="no MCAP recording by the coordinator")
     p.add_argument("--fault", type=_fault, action="append", default=[], metavar="KIND@T[:ROBOT][:DURATION]",
                    help="inject a fault T s into the run (repeatable; kinds and figures: docs/faults.md)")

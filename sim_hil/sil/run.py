@@ -9,7 +9,11 @@ the run folder (anchor = its spawn pose, target hint = the target's start) and a
 process; one `follow-fleet run` process plans. zenoh runs on 127.0.0.1 on free ports: the coordinator and
 every robot listen, the robots connect to the coordinator, and this harness links to all of them (peers do not
 forward for one another) to read reports, plans and statuses. The world holds still until every robot has
-received a plan, so the measured run starts with the whole fleet up.
+received a plan, so the measured run starts with the whole fleet up. A fleet that does not come up (a process
+exits during start-up, or some robot holds no plan within `startup_timeout`) raises `StartupError`, whose
+`details` say which processes were not ready and why; every process is stopped all the same.
+
+The SIL runs plain TCP on loopback, so every zenoh table it writes says `insecure = true` (no TLS, no ACL).
 """
 
 from __future__ import annotations
@@ -77,6 +81,40 @@ class SilConfig:
     # s: when no robot has reported the target TRACKING for this long, the operator designates it again at
     # its true position (`follow-fleet target --at X Y`), as a person watching the fleet would; None: never
     redesignate_after: float | None = None
+
+
+LOG_TAIL = 10  # lines of a process's log in a StartupError
+
+
+class StartupError(RuntimeError):
+    """The fleet did not come up. `details` (plain data, JSON-ready) says which processes were not ready:
+
+        {"error": "not ready within 60 s" | "<name> exited with <rc> during startup",
+         "not_ready": {name: {"running": bool, "returncode": int | None,
+                              "status": its last status answer (dict) | None, "log_tail": [str, ...]}},
+         "ready": [name, ...], "run_dir": str}
+    """
+
+    def __init__(self, details: dict[str, Any]) -> None:
+        super().__init__(format_startup_failure(details))
+        self.details = details
+
+
+def format_startup_failure(details: dict[str, Any], lines: int = 3) -> str:
+    """A human account of a StartupError's details: each process not ready, its state, its last log lines."""
+    out = [f"{details['error']}; logs in {details['run_dir']}"]
+    for name, p in details["not_ready"].items():
+        state = "running" if p["running"] else f"exited with {p['returncode']}"
+        st = p["status"]
+        if st is None:
+            said = "no status answer"
+        else:
+            shown = ("cycles", "plans_received", "mode")
+            said = "status " + " ".join(f"{k}={st[k]}" for k in shown if k in st)
+        out.append(f"  {name}: {state}, {said}")
+        out += [f"    | {line}" for line in p["log_tail"][-lines:]]
+    out.append(f"  ready: {', '.join(details['ready']) or 'none'}")
+    return "\n".join(out)
 
 
 def endpoint() -> str:
@@ -290,6 +328,7 @@ class SilRun:
             ZenohSettings(
                 connect=(self.coordinator_endpoint, *self.robot_endpoints.values()),
                 config_file=str(self.no_gossip),
+                insecure=True,
             )
         )
         self.tap = Wiretap(self.session)
@@ -351,8 +390,8 @@ class SilRun:
         listen = [self.robot_endpoints[rid]]
         if rid in self.proxies:
             via = self.proxies[rid].endpoint
-            return {"listen": listen, "connect": [via], "config_file": str(self.no_gossip)}
-        return {"listen": listen, "connect": [self.coordinator_endpoint]}
+            return {"listen": listen, "connect": [via], "config_file": str(self.no_gossip), "insecure": True}
+        return {"listen": listen, "connect": [self.coordinator_endpoint], "insecure": True}
 
     def start_robot(self, i: int, rid: str) -> None:
         path = self.run_dir / f"{rid}.toml"
@@ -405,7 +444,7 @@ class SilRun:
                     "fleet": FLEET,
                     "plan_rate": self.cfg.plan_rate,
                     "core": {"mode": self.cfg.fleet_mode},
-                    "zenoh": {"listen": [self.coordinator_endpoint]},
+                    "zenoh": {"listen": [self.coordinator_endpoint], "insecure": True},
                 }
             )
         )
@@ -421,25 +460,69 @@ class SilRun:
         except QueryError:
             return None
 
+    def coordinator_status(self, timeout: float = 1.0) -> dict | None:
+        try:
+            return query_json(self.session, keys.coordinator_status(FLEET), timeout=timeout)
+        except QueryError:
+            return None
+
     def wait_ready(self, timeout: float) -> None:
-        """Until every robot has received a plan (with a coordinator) or reports (without one)."""
+        """Until every robot has received a plan (with a coordinator) or reports (without one). Raises
+        StartupError when a process exits first or `timeout` s pass."""
         deadline = time.monotonic() + timeout
         waiting = set(self.ids) - self.dormant
+        statuses: dict[str, dict | None] = {}  # per robot: its last status answer
+        coordinator: dict | None = None  # the coordinator's first status answer
         while waiting and time.monotonic() < deadline:
-            for name, child in self.supervisor.children.items():
-                if not child.alive:
-                    raise RuntimeError(
-                        f"{name} exited with {child.proc.returncode} during startup:\n"
-                        f"{self.supervisor.tail(name)}"
-                    )
+            self._raise_if_exited(waiting, statuses, coordinator)
+            if self.cfg.coordinator and coordinator is None:
+                coordinator = self.coordinator_status(timeout=0.5)
             for rid in sorted(waiting):
                 st = self.status(rid, timeout=0.5)
+                if st is not None:
+                    statuses[rid] = st
                 if st and st.get("cycles", 0) > 0 and (not self.cfg.coordinator or st.get("plans_received")):
                     waiting.discard(rid)
             time.sleep(0.1)
         if waiting:
-            raise RuntimeError(f"not ready within {timeout:.0f} s: {sorted(waiting)}; logs in {self.run_dir}")
+            self._raise_if_exited(waiting, statuses, coordinator)
+            raise self._startup_error(f"not ready within {timeout:g} s", waiting, statuses, coordinator)
         log.info("sil event=ready robots=%s", ",".join(self.ids))
+
+    def _raise_if_exited(self, waiting: set[str], statuses: dict[str, dict | None],
+                         coordinator: dict | None) -> None:
+        for name, child in self.supervisor.children.items():
+            if not child.alive:
+                error = f"{name} exited with {child.proc.returncode} during startup"
+                raise self._startup_error(error, waiting, statuses, coordinator, exited=name)
+
+    def _startup_error(self, error: str, waiting: set[str], statuses: dict[str, dict | None],
+                       coordinator: dict | None, exited: str | None = None) -> StartupError:
+        """Which processes are not ready (the robots still `waiting`, the one that `exited`, the coordinator
+        if it never answered its status query) and why, read before any of them is stopped."""
+        if self.cfg.coordinator and coordinator is None:
+            coordinator = self.coordinator_status(timeout=0.5)
+        late_coordinator = self.cfg.coordinator and (coordinator is None or exited == "coordinator")
+        started = [rid for rid in self.ids if rid not in self.dormant]
+        late = [rid for rid in started if rid in waiting or rid == exited]
+        ready = [rid for rid in started if rid not in late]
+        last = {rid: statuses.get(rid) for rid in late}
+        if late_coordinator:
+            last = {"coordinator": coordinator} | last
+        elif self.cfg.coordinator:
+            ready.insert(0, "coordinator")
+        not_ready = {}
+        for name, status in last.items():
+            state = self.supervisor.state(name, LOG_TAIL)
+            not_ready[name] = {
+                "running": state["running"],
+                "returncode": state["returncode"],
+                "status": status,
+                "log_tail": state["log_tail"],
+            }
+        log.error("sil event=startup_failed error=%s not_ready=%s", error, ",".join(not_ready))
+        details = {"error": error, "not_ready": not_ready, "ready": ready, "run_dir": str(self.run_dir)}
+        return StartupError(details)
 
     # -- the run -----------------------------------------------------------------------------------------
     def begin(self) -> None:

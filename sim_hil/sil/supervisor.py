@@ -17,6 +17,7 @@ import subprocess
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from msgs.parent_watch import PARENT_PID_ENV
 
@@ -112,3 +113,13 @@ class Supervisor:
         except OSError:
             return ""
         return "\n".join(text.splitlines()[-lines:])
+
+    def state(self, name: str, lines: int = 10) -> dict[str, Any]:
+        """Plain data for a report: whether the child runs, its exit code (None while it runs) and the last
+        `lines` lines of its log. A name never spawned reads as not running, with no log."""
+        child = self.children.get(name)
+        if child is None:
+            return {"running": False, "returncode": None, "log_tail": []}
+        returncode = child.proc.poll()
+        tail = self.tail(name, lines).splitlines()
+        return {"running": returncode is None, "returncode": returncode, "log_tail": tail}

@@ -1,5 +1,5 @@
 """Malformed payloads on every key the processes subscribe to (reports, plan, command), over two loopback
-peers: each one is dropped, counted against its source key, and only the first per source is logged; the
+peers: each one is dropped, counted against its source key and its reason, and logged once per reason; the
 well-formed message sent after them still arrives."""
 
 import dataclasses
@@ -104,13 +104,13 @@ CASES = {
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_malformed_payloads_are_dropped_counted_per_source_and_logged_once(pair, caplog, case):
+def test_malformed_payloads_are_dropped_counted_per_source_and_logged_once_per_reason(pair, caplog, case):
     a, b = pair
     key_expr, kind, sources = CASES[case]
     rng = np.random.default_rng(sorted(CASES).index(case))
     inbox = Inbox()
     sent = {}
-    with caplog.at_level(logging.WARNING, logger="msgs.zenoh_session"), \
+    with caplog.at_level(logging.WARNING, logger="msgs.rejections"), \
             TypedSubscriber(a, key_expr, kind, inbox) as sub:
         # Subscriptions propagate asynchronously: wait until a well-formed probe (stamp 1) gets through.
         first_key, first_msg, _ = sources[0]
@@ -127,8 +127,9 @@ def test_malformed_payloads_are_dropped_counted_per_source_and_logged_once(pair,
         delivered = after_probes(inbox)
     assert sorted(k for k, _ in delivered) == sorted(sent)
     assert all(type(m) is kind for _, m in delivered)
-    for source in sent:
-        logged = [r for r in caplog.records
-                  if "malformed" in r.getMessage() and f"key={source} " in r.getMessage()]
-        assert len(logged) == 1, f"{source}: logged {len(logged)} times for {sent[source]} malformed payloads"
+    # One line per reason whatever the sources (the test takes far less than the 10 s log period).
+    reasons = [r.getMessage().split()[2].removeprefix("reason=") for r in caplog.records
+               if "message rejected" in r.getMessage()]
+    assert reasons and len(reasons) == len(set(reasons)), reasons
+    assert set(sub.rejections.snapshot()["by_reason"]) == set(reasons)
     assert sum(sent.values()) >= N_RANDOM * len(sources)

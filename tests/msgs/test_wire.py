@@ -21,7 +21,11 @@ from msgs import (
     wire,
 )
 
-fin = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
+# Values inside msgs.validate's default ranges (tests/msgs/test_validate.py takes them to the extremes).
+fin = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
+stamps = st.floats(0.0, 2e9, allow_nan=False)
+speeds = st.floats(-5.0, 5.0, allow_nan=False)
+angles = st.floats(-3.2, 3.2, allow_nan=False)
 ident = st.from_regex(r"[A-Za-z0-9_\-]{1,16}", fullmatch=True)
 arrays = lambda n, cols=1: st.lists(fin, min_size=n * cols, max_size=n * cols)  # noqa: E731
 
@@ -29,7 +33,8 @@ arrays = lambda n, cols=1: st.lists(fin, min_size=n * cols, max_size=n * cols)  
 @st.composite
 def targets(draw):
     cov = np.array(draw(arrays(16))).reshape(4, 4)
-    return TargetEstimate(draw(fin), draw(fin), draw(fin), draw(fin), draw(fin), cov,
+    np.fill_diagonal(cov, np.abs(np.diagonal(cov)))
+    return TargetEstimate(draw(stamps), draw(fin), draw(fin), draw(speeds), draw(speeds), cov,
                           draw(st.sampled_from(list(TargetStatus))), draw(st.sampled_from(["fleet", "odom"])))
 
 
@@ -38,7 +43,7 @@ def scans(draw):
     n = draw(st.integers(0, 50))
     ranges = draw(st.lists(st.one_of(st.floats(0, 40, width=32), st.just(math.inf)), min_size=n, max_size=n))
     intens = draw(st.one_of(st.just([]), st.lists(st.floats(0, 255, width=32), min_size=n, max_size=n)))
-    return LaserScan(draw(fin), draw(fin), draw(fin), 0.05, 12.0, np.array(ranges, np.float32),
+    return LaserScan(draw(stamps), draw(angles), draw(angles), 0.05, 12.0, np.array(ranges, np.float32),
                      np.array(intens, np.float32), 1e-4, 0.1, "laser")
 
 
@@ -46,30 +51,33 @@ def scans(draw):
 def reports(draw):
     n = draw(st.integers(0, 30))
     pts = np.array(draw(arrays(n, 2)), np.float32).reshape(n, 2)
-    return RobotReport(draw(ident), draw(fin), Pose2D(draw(fin), draw(fin), draw(fin)), draw(fin), draw(fin),
-                       draw(st.sampled_from(list(RobotMode))), draw(st.one_of(st.none(), targets())), pts,
-                       draw(st.text(max_size=20)), tuple(draw(st.lists(ident, max_size=3))))
+    return RobotReport(draw(ident), draw(stamps), Pose2D(draw(fin), draw(fin), draw(angles)), draw(speeds),
+                       draw(speeds), draw(st.sampled_from(list(RobotMode))),
+                       draw(st.one_of(st.none(), targets())), pts, draw(st.text(max_size=20)),
+                       tuple(draw(st.lists(ident, max_size=3))),
+                       draw(st.integers(0, 2**32 - 1)), draw(st.booleans()))
 
 
 @st.composite
 def plans(draw):
-    ids = tuple(draw(st.lists(ident, max_size=10)))
+    ids = tuple(draw(st.lists(ident, max_size=10, unique=True)))
     goals = np.array(draw(arrays(len(ids), 2))).reshape(len(ids), 2)
     mode = draw(st.sampled_from(["potential", "fixed"]))
     k = draw(st.integers(0, 10))
     positions = np.array(draw(arrays(k, 2))).reshape(k, 2)
-    return FormationPlan(draw(fin), draw(st.integers(0, 2**32 - 1)), mode, draw(targets()), ids, goals,
-                         positions)
+    return FormationPlan(draw(stamps), draw(st.integers(0, 2**32 - 1)), mode, draw(targets()), ids, goals,
+                         positions, draw(st.integers(0, 2**64 - 1)))
 
 
 messages = st.one_of(
     scans(),
-    st.builds(WheelState, fin, fin, fin, fin, fin),
-    st.builds(Odometry, fin, st.builds(Pose2D, fin, fin, fin), fin, fin),
+    st.builds(WheelState, stamps, fin, fin, fin, fin),
+    st.builds(Odometry, stamps, st.builds(Pose2D, fin, fin, angles), speeds, speeds),
     targets(),
     reports(),
     plans(),
-    st.builds(FleetCommand, fin, st.sampled_from(list(CommandKind)), st.one_of(st.just(""), ident), fin, fin),
+    st.builds(FleetCommand, stamps, st.sampled_from(list(CommandKind)), st.one_of(st.just(""), ident), fin,
+              fin),
 )
 
 
