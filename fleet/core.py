@@ -80,8 +80,11 @@ class PlanSnapshot:
 
 
 class FleetCore:
-    def __init__(self, cfg: FleetConfig | None = None) -> None:
+    """The planner. `epoch` goes into every plan (msgs.messages.FormationPlan), `seq` counts them from 1."""
+
+    def __init__(self, cfg: FleetConfig | None = None, epoch: int = 0) -> None:
         self.cfg = cfg if cfg is not None else FleetConfig()
+        self.epoch = epoch
         self.mode = self.cfg.mode
         self.fusion = TargetFusion(self.cfg.fusion)
         self.map = TargetMap(self.cfg.map)
@@ -144,7 +147,7 @@ class FleetCore:
         self.seq += 1
         self.last = PlanSnapshot(target_pose, occupancy, state, points_t, robots_t, goals_t)
         return FormationPlan(now, self.seq, self.mode, target, tuple(r.robot_id for r in active),
-                             target_pose.apply(goals_t).reshape(-1, 2), _positions_at(fresh, now))
+                             target_pose.apply(goals_t).reshape(-1, 2), _positions_at(fresh, now), self.epoch)
 
     def _plannable(self, target: TargetEstimate, now: float) -> bool:
         """Tracked, occluded, or LOST and searched for: unseen for at most search_timeout."""

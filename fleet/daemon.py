@@ -12,8 +12,11 @@ when the writer falls that far behind the oldest cycle is dropped, counted in th
 "recording" ({"queued", "written", "dropped", "errors"}) and logged. On the way out the queue is drained for
 at most RECORD_DRAIN s (systemd's TimeoutStopSec is 5 s).
 
-Membership: a robot is planned for while it holds its liveliness token and its last report is younger than
-`robot_lease`. Stamps are UNIX time (robots are NTP-synchronised; docs/protocol.md).
+Membership: a robot is planned for while it holds its liveliness token and its last valid report is younger
+than `robot_lease`. A report is valid when it decodes within `limits` (msgs.validate), comes from its robot's
+own key, is stamped at most `max_clock_skew` s ahead and `robot_lease` s behind the coordinator's clock, and
+is not older than the one kept; anything else is counted in `rejections` by key and reason, and a bad report
+marks its robot `invalid` in the status for a lease. Stamps are UNIX time (robots are NTP-synchronised).
 
 SIGTERM and SIGINT wake the loop, which stops, withdraws the token and closes the session.
 """
@@ -23,10 +26,12 @@ from __future__ import annotations
 import dataclasses
 import functools
 import logging
+import math
+import secrets
 import signal
 import threading
 import time
-from collections import Counter, deque
+from collections import deque
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -37,9 +42,12 @@ from fleet.core import FleetCore, PlanSnapshot
 from fleet.fleet_config import CoordinatorConfig
 from fleet.operator import status_snapshot
 from fleet.record_queue import RecordQueue
-from msgs import keys
+from msgs import keys, validate
+from msgs.errors import DecodeError
 from msgs.messages import FleetCommand, FormationPlan, RobotReport, TargetEstimate, TargetStatus
 from msgs.parent_watch import watch_parent
+from msgs.rejections import Rejections
+from msgs.transport_security import require_secure
 from msgs.zenoh_session import (
     RobotPresence,
     TypedPublisher,
@@ -55,6 +63,7 @@ log = logging.getLogger(__name__)
 _PENDING_MAX = 10_000  # reports / commands queued for the recording between two cycles; older ones dropped
 RECORD_QUEUE = 50  # cycles waiting for the recording's writer (5-10 s; a cycle's snapshot is ~0.25 MB)
 RECORD_DRAIN = 2.0  # s: the longest the recording's writer is given at shutdown to write what is queued
+ERROR_LOG_EVERY = 10.0  # s: a cycle that keeps failing logs its traceback this often, not every cycle
 
 
 @dataclasses.dataclass(frozen=True, slots=True, eq=False)
@@ -87,7 +96,8 @@ class Coordinator:
     def __init__(self, cfg: CoordinatorConfig, session: zenoh.Session, fleet_log: Any = None,
                  notifier: SystemdNotifier | None = None, record_queue: int = RECORD_QUEUE) -> None:
         self.cfg = cfg
-        self.core = FleetCore(cfg.core)
+        self.epoch = secrets.randbits(64)  # plans of this run; a robot tells a restarted coordinator by it
+        self.core = FleetCore(cfg.core, self.epoch)
         self.fleet_log = fleet_log
         self._recording = None if fleet_log is None else RecordQueue(self._write, record_queue)
         self.notifier = notifier if notifier is not None else SystemdNotifier(None)
@@ -97,43 +107,70 @@ class Coordinator:
         self._reports: dict[str, RobotReport] = {}
         self._pending_reports: deque[RobotReport] = deque(maxlen=_PENDING_MAX)
         self._pending_commands: deque[FleetCommand] = deque(maxlen=_PENDING_MAX)
-        self._impostors: Counter[str] = Counter()
+        self.rejections = Rejections()
+        self._invalid: dict[str, tuple[str, float]] = {}  # robot id -> (why its report was refused, when)
         self._plan: FormationPlan | None = None
         self._target: TargetEstimate | None = None
         self._status_text = ""
         self.cycles = 0
         self.errors = 0
+        self._error_logged_at = -math.inf
 
         fleet = cfg.fleet
         self._plan_pub = TypedPublisher(session, keys.plan(fleet))
         self._presence = RobotPresence(session, fleet, on_leave=self._on_leave)
-        self._report_sub = TypedSubscriber(session, keys.all_reports(fleet), RobotReport, self._on_report)
-        self._command_sub = TypedSubscriber(session, keys.command(fleet), FleetCommand, self._on_command)
+        self._report_sub = TypedSubscriber(session, keys.all_reports(fleet), RobotReport, self._on_report,
+                                           cfg.limits, self.rejections, self._on_bad_report)
+        self._command_sub = TypedSubscriber(session, keys.command(fleet), FleetCommand, self._on_command,
+                                            cfg.limits, self.rejections)
         self._status = serve_json(session, keys.coordinator_status(fleet), self.status)
         self._token = declare_alive(session, keys.coordinator_alive(fleet))
-        log.info("coordinator up fleet=%s mode=%s plan_rate_hz=%.1f robot_lease_s=%.2f", fleet,
-                 self.core.mode, cfg.plan_rate, cfg.robot_lease)
+        log.info("coordinator up fleet=%s mode=%s plan_rate_hz=%.1f robot_lease_s=%.2f epoch=%016x", fleet,
+                 self.core.mode, cfg.plan_rate, cfg.robot_lease, self.epoch)
 
     # zenoh threads: store and return.
 
     def _on_report(self, key: str, report: RobotReport) -> None:
+        """Keep a robot's newest valid report: from its own key, stamped within the clock tolerance, and
+        never one that is older than the report kept (a late duplicate must not mask a newer one)."""
         try:
             key_id = keys.robot_id_from_key(key)
         except ValueError:
             key_id = None
-        if key_id != report.robot_id:
-            # A robot reports only for itself: its id is in the key it publishes on.
-            with self._lock:
-                self._impostors[key] += 1
-                first = self._impostors[key] == 1
-            if first:
-                log.warning("report dropped key=%s robot_id=%s: id does not match the key", key,
-                            report.robot_id)
+        if key_id != report.robot_id:  # a robot reports only for itself: its id is in its key
+            self.rejections.count(key, "id_mismatch", f"robot_id={report.robot_id}")
+            return
+        try:
+            validate.check_stamp("RobotReport", report.stamp, time.time(), self.cfg.max_clock_skew,
+                                 self.cfg.robot_lease)
+        except DecodeError as exc:
+            self._on_bad_report(key, exc)
+            self.rejections.count(key, exc.reason, str(exc))
             return
         with self._lock:
-            self._reports[report.robot_id] = report
-            if self.fleet_log is not None:
-                self._pending_reports.append(report)
+            kept = self._reports.get(report.robot_id)
+            if kept is None and len(self._reports) >= self.cfg.limits.max_robots:
+                refused = "too_many_robots"
+            elif kept is not None and report.stamp < kept.stamp:
+                refused = "out_of_order"
+            else:
+                refused = None
+                self._reports[report.robot_id] = report
+                if self.fleet_log is not None:
+                    self._pending_reports.append(report)
+        if refused is not None:
+            self.rejections.count(key, refused, f"robot_id={report.robot_id} stamp={report.stamp:.3f}")
+
+    def _on_bad_report(self, key: str, error: DecodeError) -> None:
+        """A report under a robot's key that did not decode or validate: the status marks that robot invalid
+        for a lease (at most max_robots ids are kept)."""
+        try:
+            robot_id = keys.robot_id_from_key(key)
+        except ValueError:
+            return
+        with self._lock:
+            if robot_id in self._invalid or len(self._invalid) < self.cfg.limits.max_robots:
+                self._invalid[robot_id] = (str(error)[:120], time.time())
 
     def _on_leave(self, _robot_id: str) -> None:
         self._wake.set()
@@ -155,17 +192,18 @@ class Coordinator:
 
     def _deferred_status(self) -> Callable[[], dict[str, Any]]:
         """The status snapshot as of now, to be built later (on whichever thread needs it)."""
+        now = time.time()
         with self._lock:
-            return functools.partial(status_snapshot, self.cfg.fleet, time.time(), self.core.mode,
-                                     self._presence.alive(), dict(self._reports), self._plan, self._target)
+            lease = self.cfg.robot_lease
+            invalid = {rid: why for rid, (why, at) in self._invalid.items() if now - at <= lease}
+            return functools.partial(status_snapshot, self.cfg.fleet, now, self.core.mode,
+                                     self._presence.alive(), dict(self._reports), self._plan, self._target,
+                                     epoch=self.epoch, rejected=self.rejections.snapshot(), invalid=invalid)
 
     @property
     def malformed(self) -> dict[str, int]:
-        """Payloads dropped so far, per source key: undecodable, or a report under another robot's key."""
-        counts = Counter(self._report_sub.malformed) + Counter(self._command_sub.malformed)
-        with self._lock:
-            counts.update(self._impostors)
-        return dict(counts)
+        """Messages refused so far, per source key (the reasons are in `rejections`)."""
+        return self.rejections.snapshot()["by_key"]
 
     # The loop.
 
@@ -197,12 +235,12 @@ class Coordinator:
             self._pending_commands.clear()
         try:
             plan = self.core.step(planned, now)
-        except Exception:  # a bug in the core must not end the process; no watchdog ping for this cycle
+            if plan is not None:
+                self._plan_pub.publish(plan)
+        except Exception:  # a bug must not end the process nor the next cycle; no watchdog ping for this one
             self.errors += 1
-            log.exception("plan failed cycle=%d robots=%d", self.cycles, len(planned))
+            self._log_error(f"plan failed cycle={self.cycles} robots={len(planned)}")
             return None
-        if plan is not None:
-            self._plan_pub.publish(plan)
         with self._lock:
             self._plan = plan if plan is not None else self._plan
             self._target = self._target_state(plan, now)
@@ -218,11 +256,22 @@ class Coordinator:
             self._status_text = text
         return plan
 
+    def _log_error(self, what: str) -> None:
+        """The traceback the first time and then once per ERROR_LOG_EVERY s (a cycle is 0.1-0.2 s)."""
+        now = time.monotonic()
+        if now - self._error_logged_at >= ERROR_LOG_EVERY:
+            self._error_logged_at = now
+            log.exception("%s errors=%d", what, self.errors)
+
     def _forget(self, now: float, alive: frozenset[str]) -> None:
-        """Drop robots without a token whose last report is older than forget_after from the status."""
+        """Drop robots without a token whose last report is older than forget_after from the status, and
+        invalid marks older than a lease."""
         for robot_id, report in list(self._reports.items()):
             if robot_id not in alive and now - report.stamp > self.cfg.forget_after:
                 del self._reports[robot_id]
+        for robot_id, (_why, at) in list(self._invalid.items()):
+            if now - at > self.cfg.robot_lease:
+                del self._invalid[robot_id]
 
     def _target_state(self, plan: FormationPlan | None, now: float) -> TargetEstimate | None:
         if plan is not None:
@@ -264,7 +313,9 @@ class Coordinator:
 
 def main(cfg: CoordinatorConfig, record: str | Path | None = None, foxglove_port: int | None = None,
          foxglove_host: str = "127.0.0.1") -> int:
-    """The process: signals, session, coordinator, recording and live view; returns the exit status."""
+    """The process: signals, session, coordinator, recording and live view; returns the exit status.
+    Raises ConfigError, before anything starts, without TLS and access control (msgs.transport_security)."""
+    require_secure(cfg.zenoh, "follow-fleet run", "coordinator")
     stop = threading.Event()
     fleet_log = writer = server = None
     if record is not None or foxglove_port is not None:
@@ -297,8 +348,8 @@ def main(cfg: CoordinatorConfig, record: str | Path | None = None, foxglove_port
                 coordinator.run(stop)
             finally:
                 coordinator.close()
-        log.info("coordinator stopped cycles=%d errors=%d malformed=%s", coordinator.cycles,
-                 coordinator.errors, coordinator.malformed or "{}")
+        log.info("coordinator stopped cycles=%d errors=%d %s", coordinator.cycles, coordinator.errors,
+                 coordinator.rejections.summary())
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)

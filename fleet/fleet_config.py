@@ -21,6 +21,7 @@ from fleet.core import FleetConfig
 from msgs import keys
 from msgs.config import from_mapping, param
 from msgs.errors import ConfigError
+from msgs.validate import Limits
 from msgs.zenoh_session import ZenohSettings
 
 
@@ -34,7 +35,11 @@ class CoordinatorConfig:
                                     "old even while its token stays", "s", lo=0.2, hi=10.0)
     forget_after: float = param(60.0, "a robot without a token stays listed in status (as gone) until its "
                                       "last report is this old", "s", lo=0.0, hi=86400.0)
+    max_clock_skew: float = param(0.5, "a report stamped further in the future than this (by the "
+                                       "coordinator's clock) is dropped: it would outrank the robot's real "
+                                       "reports", "s", lo=0.01, hi=10.0)
     core: FleetConfig = param(FleetConfig(), "the formation planner (fleet.core)")
+    limits: Limits = param(Limits(), "what a report or command received may say (msgs.validate)")
     zenoh: ZenohSettings = param(ZenohSettings(), "the coordinator's zenoh session; robots connect to its "
                                                   "listen endpoints")
 

@@ -22,6 +22,7 @@ def _check(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from msgs.errors import ConfigError
+    from msgs.transport_security import require_secure
     from onboard.drivers.errors import DriverError
     from onboard.robot_config import load_robot_config
 
@@ -32,6 +33,7 @@ def _run(args: argparse.Namespace) -> int:
                  "zenoh_config": args.zenoh_config}
     try:
         cfg = load_robot_config(args.config, overrides)
+        require_secure(cfg.zenoh, "follow-onboard run", "robot")
     except ConfigError as exc:
         log.error("config error: %s", exc)
         return 2

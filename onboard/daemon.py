@@ -27,7 +27,6 @@ import math
 import signal
 import threading
 import time
-from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
@@ -42,9 +41,11 @@ from msgs.messages import (
     WheelState,
 )
 from msgs.parent_watch import watch_parent
+from msgs.rejections import Rejections
 from msgs.zenoh_session import TypedPublisher, TypedSubscriber, declare_alive, open_session, serve_json
 from onboard.core import OnboardCore, StepOutput
 from onboard.drivers import make_lidar, make_motors
+from onboard.plan_gate import PlanGate
 from onboard.robot_config import RobotConfig
 from onboard.sd_notify import SystemdNotifier, WatchdogGate
 from onboard.watchdog_rearm import WatchdogRearm
@@ -98,26 +99,27 @@ class ScanReader:
 
 
 class Inbox:
-    """What zenoh's threads hand to the loop: the newest plan and the fleet commands, in order. A plan
-    stamped more than `max_skew` s ahead of `clock` is dropped here and counted in `rejected`: kept, it would
-    outrank every good plan after it."""
+    """What zenoh's threads hand to the loop: the newest plan the gate (onboard.plan_gate) lets through and
+    the fleet commands, in order. Refused plans are counted in `rejections`."""
 
-    def __init__(self, wake: threading.Event, clock: Callable[[], float], max_skew: float) -> None:
+    def __init__(self, wake: threading.Event, clock: Callable[[], float], gate: PlanGate,
+                 rejections: Rejections) -> None:
         self._wake = wake
         self._clock = clock
-        self._max_skew = max_skew
+        self.gate = gate
+        self.rejections = rejections
         self._lock = threading.Lock()
         self._plan: FormationPlan | None = None
         self._commands: list[FleetCommand] = []
-        self.rejected: Counter[str] = Counter()
 
-    def on_plan(self, _key: str, plan: FormationPlan) -> None:
+    def on_plan(self, key: str, plan: FormationPlan) -> None:
         with self._lock:
-            if not plan.stamp - self._clock() <= self._max_skew:
-                self.rejected["plan_future"] += 1
-                return
-            if self._plan is None or plan.stamp >= self._plan.stamp:
+            refused = self.gate.offer(plan, self._clock())
+            if refused is None:
                 self._plan = plan
+        if refused is not None:
+            detail = f"epoch={plan.epoch:016x} seq={plan.seq} stamp={plan.stamp:.3f}"
+            self.rejections.count(key, refused, detail)
 
     def on_command(self, _key: str, cmd: FleetCommand) -> None:
         with self._lock:
@@ -147,7 +149,8 @@ class OnboardDaemon:
         self.core = OnboardCore(cfg.core)
         self.robot_id = cfg.core.robot_id
         self.wake = threading.Event()
-        self.inbox = Inbox(self.wake, clock, cfg.max_clock_skew)
+        self.rejections = Rejections()
+        self.inbox = Inbox(self.wake, clock, PlanGate(cfg.max_clock_skew, cfg.max_plan_age), self.rejections)
         self.lidar = make_lidar(cfg.lidar, clock=clock)
         self.motors = make_motors(cfg.motors, clock=clock)
         self.reader = ScanReader(self.lidar, cfg.lidar_read_timeout, self.wake.set)
@@ -185,10 +188,11 @@ class OnboardDaemon:
         self._closers.append(token.undeclare)
         self._report_pub = TypedPublisher(self.session, keys.report(fleet, self.robot_id))
         self._closers.append(self._report_pub.close)
-        for sub in (
-            TypedSubscriber(self.session, keys.plan(fleet), FormationPlan, self.inbox.on_plan),
-            TypedSubscriber(self.session, keys.command(fleet), FleetCommand, self.inbox.on_command),
+        for key, kind, handler in (
+            (keys.plan(fleet), FormationPlan, self.inbox.on_plan),
+            (keys.command(fleet), FleetCommand, self.inbox.on_command),
         ):
+            sub = TypedSubscriber(self.session, key, kind, handler, cfg.limits, self.rejections)
             self._closers.append(sub.close)
         queryable = serve_json(self.session, keys.robot_status(fleet, self.robot_id), self.status)
         self._closers.append(queryable.undeclare)
@@ -257,17 +261,15 @@ class OnboardDaemon:
             self._wheels, self._wheels_fresh = ws, True
 
     def _keep_plan(self, plan: FormationPlan) -> None:
-        if self._pending_plan is None or plan.stamp >= self._pending_plan.stamp:
-            self._pending_plan = plan
+        self._pending_plan = plan  # the gate let it through: it is newer than any before it
 
     def _accepted_plan(self) -> FormationPlan | None:
         plan, self._pending_plan = self._pending_plan, None
         if plan is None:
             return None
-        age = self.clock() - plan.stamp  # a plan from the future never gets here: the inbox dropped it
-        if not age <= self.cfg.max_plan_age:
-            self.inbox.rejected["plan_stale"] += 1
-            log.warning("onboard event=plan_dropped seq=%d age_s=%.3f", plan.seq, age)
+        age = self.clock() - plan.stamp  # a plan from the future never gets here: the gate refused it
+        if not age <= self.cfg.max_plan_age:  # it aged while the loop was busy
+            self.rejections.count(keys.plan(self.cfg.fleet), "plan_stale", f"seq={plan.seq} age_s={age:.3f}")
             return None
         if plan.goal_for(self.robot_id) is not None:
             self.plans_received += 1
@@ -280,8 +282,9 @@ class OnboardDaemon:
         age = self.clock() - cmd.stamp
         fresh = -self.cfg.max_clock_skew <= age <= self.cfg.max_command_age
         if cmd.kind is not CommandKind.ESTOP and not fresh:
-            self.inbox.rejected["command_future" if age < 0 else "command_stale"] += 1
-            log.warning("onboard event=command_dropped kind=%s age_s=%.3f", cmd.kind.name, age)
+            reason = "command_future" if age < 0 else "command_stale"
+            detail = f"kind={cmd.kind.name} age_s={age:.3f}"
+            self.rejections.count(keys.command(self.cfg.fleet), reason, detail)
             return
         log.info("onboard event=command kind=%s age_s=%.3f", cmd.kind.name, age)
         self.core.handle_command(cmd)
@@ -345,7 +348,7 @@ class OnboardDaemon:
         self._wheels_fresh = False
         out = self.core.step(scan, wheels, plan, plan.target if plan is not None else None, now)
         self.motors.set_velocity(out.left, out.right)
-        report = dataclasses.replace(out.report, rearms=self.watchdog_rearm.count)
+        report = dataclasses.replace(out.report, rearms=self.watchdog_rearm.count, estopped=self._estopped)
         faults = self.faults()
         if self.motors.faulted:
             report = dataclasses.replace(report, mode=RobotMode.FAULT, faults=faults)
@@ -361,7 +364,7 @@ class OnboardDaemon:
         self._arm_when_ready(healthy, now_m)
         if self.gate.cycle(healthy, now_m):
             self.notifier.watchdog()
-        text = f"{report.mode.name}" + (f": {report.safety_reason}" if report.safety_reason else "")
+        text = report.mode_text + (f": {report.safety_reason}" if report.safety_reason else "")
         if report.faults:
             text += f" [{'; '.join(report.faults)}]"
         if text != self._status_text:
@@ -391,7 +394,7 @@ class OnboardDaemon:
             "robot_id": self.robot_id,
             "fleet": self.cfg.fleet,
             "stamp": now,
-            "mode": report.mode.name,
+            "mode": report.mode_text,
             "safety_reason": report.safety_reason,
             "faults": list(report.faults),
             "healthy": healthy,
@@ -404,13 +407,14 @@ class OnboardDaemon:
             else {"status": report.target.status.name, "x": report.target.x, "y": report.target.y},
             "plans_received": self.plans_received,
             "plan_seq": self.last_plan_seq,
+            "plan_epoch": None if self.inbox.gate.epoch is None else f"{self.inbox.gate.epoch:016x}",
             "plan_age": age(self.last_plan_stamp),
             "scan_age": age(self.core.scan_stamp),
             "odom_age": age(self.core.odom_stamp),
             "lidar": self.lidar.status,
             "motors_armed": self.motors.armed,
             "estopped": self._estopped,
-            "rejected": dict(self.inbox.rejected),
+            "rejected": self.rejections.snapshot(),
             "rearms": self.watchdog_rearm.count,
             "cycles": self.cycles,
             "scans": self.reader.count,
@@ -445,12 +449,13 @@ def run_daemon(cfg: RobotConfig) -> int:
         matcher = daemon.core.scan_match
         log.info(
             "onboard event=stopped robot_id=%s close_s=%.3f cycles=%d scan_matches=%d "
-            "scan_matches_refused=%d",
+            "scan_matches_refused=%d %s",
             daemon.robot_id,
             time.monotonic() - t0,
             daemon.cycles,
             matcher.accepted,
             matcher.rejected,
+            daemon.rejections.summary(),
         )
         for s, handler in previous.items():
             signal.signal(s, handler)

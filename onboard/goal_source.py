@@ -66,11 +66,11 @@ class GoalSource:
         self.plan: FormationPlan | None = None
 
     def offer_plan(self, plan: FormationPlan) -> None:
-        """Keep the newest plan (by stamp) that has a finite goal for this robot."""
+        """Follow `plan` if it has a goal for this robot. The caller offers plans newest last (the daemon's
+        onboard.plan_gate orders them by epoch and sequence, which a coordinator's clock cannot upset)."""
         if plan.goal_for(self.robot_id) is None or not math.isfinite(plan.stamp):
             return
-        if self.plan is None or plan.stamp >= self.plan.stamp:
-            self.plan = plan
+        self.plan = plan
 
     def goal(
         self, now: float, target: TargetEstimate | None, target_seen: float | None, robot_xy: np.ndarray

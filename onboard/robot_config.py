@@ -15,6 +15,7 @@ from typing import Any
 from msgs import keys
 from msgs.config import from_mapping, param
 from msgs.errors import ConfigError
+from msgs.validate import Limits
 from msgs.zenoh_session import ZenohSettings
 from onboard.core import OnboardConfig
 from onboard.drivers.config import LidarDriverConfig, MotorDriverConfig
@@ -72,6 +73,7 @@ class RobotConfig:
     lidar: LidarDriverConfig = param(LidarDriverConfig(), "the lidar driver")
     motors: MotorDriverConfig = param(MotorDriverConfig(), "the motor controllers")
     zenoh: ZenohSettings = param(ZenohSettings(), "how this robot joins the fleet's zenoh network")
+    limits: Limits = param(Limits(), "what a plan or command received may say (msgs.validate)")
 
     def __post_init__(self) -> None:
         try:

@@ -6,6 +6,7 @@ Figures (join-to-plan, leave-to-plan, silence-to-plan) are printed, not asserted
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -15,6 +16,7 @@ import sys
 import textwrap
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -41,6 +43,8 @@ from tests.loopback import WAIT, wait_for
 FLEET = "daemon"
 TARGET = (3.0, 0.0)
 HALF_WIDTH = 2.5  # the corridor's walls at y = +-2.5 m
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def free_endpoint() -> str:
@@ -318,6 +322,35 @@ def test_malformed_and_forged_reports_are_counted_per_source_and_planning_goes_o
     assert wait_for(lambda: plan_with(a, {"r1"}, since=t)), "planning stopped"
 
 
+def test_absurd_future_stale_and_ghost_reports_never_enter_the_plan(coordinator, robots):
+    """One absurd but finite report once stopped all planning (an infeasible assignment); a future stamp
+    outranked a robot's real reports; a token without reports got a goal. Now each is refused by reason,
+    the robot it names is marked invalid, and the plans go on for the real robot alone."""
+    a = robots("r1", (0.0, 1.0))
+    assert wait_for(lambda: plan_with(a, {"r1"}))
+    now = time.time()
+    forged = [(keys.report(FLEET, "r1"), dataclasses.replace(a.report(now), pose=Pose2D(1e300, -1e300, 0.0))),
+              (keys.report(FLEET, "r1"), a.report(now + 3600.0)),
+              (keys.report(FLEET, "g2"), dataclasses.replace(a.report(now - 100.0), robot_id="g2"))]
+    with open_session(ZenohSettings(connect=(coordinator.endpoint,))) as vandal:
+        ghost = declare_alive(vandal, keys.robot_alive(FLEET, "g1"))
+        for key, report in forged:
+            pub = vandal.declare_publisher(key)
+            assert wait_for(lambda p=pub: p.matching_status.matching)
+            pub.put(wire.encode(report))
+        reasons = lambda: coordinator.coordinator.rejections.snapshot()["by_reason"]  # noqa: E731
+        assert wait_for(lambda: {"out_of_range:pose.x", "stamp_future", "stamp_stale"} <= set(reasons()))
+        status = coordinator.coordinator.status()
+        rows = {r["id"]: r for r in status["robots"]}
+        assert "in the future" in rows["r1"]["invalid"] and rows["g1"]["goal"] is None  # the last refusal
+        t = time.time()
+        assert wait_for(lambda: plan_with(a, {"r1"}, since=t)), "planning stopped"
+        ghost.undeclare()
+    assert all(set(p.robot_ids) == {"r1"} for p in a.plans_since(now))
+    assert coordinator.coordinator.errors == 0
+    assert status["rejected"]["by_reason"]["stamp_future"] == 1
+
+
 def test_a_recorded_run_holds_scans_poses_target_field_and_goals(tmp_path):
     path = tmp_path / "run.mcap"
     fleet_log = FleetLog()
@@ -400,7 +433,8 @@ def test_follow_fleet_run_notifies_systemd_and_stops_cleanly_on_sigterm(tmp_path
     notify.settimeout(WAIT)
     endpoint = free_endpoint()
     config = tmp_path / "fleet.toml"
-    config.write_text(f'fleet = "{FLEET}"\nplan_rate = 5.0\n[zenoh]\nlisten = ["{endpoint}"]\n')
+    config.write_text(f'fleet = "{FLEET}"\nplan_rate = 5.0\n[zenoh]\nlisten = ["{endpoint}"]\n'
+                      'insecure = true\n')
     env = dict(os.environ, NOTIFY_SOCKET=str(tmp_path / "notify"), WATCHDOG_USEC="400000")
     env.pop("WATCHDOG_PID", None)
     argv = [sys.executable, "-m", "fleet.cli", "run", "--config", str(config), "--mode", "fixed"]
@@ -430,6 +464,18 @@ def test_follow_fleet_run_notifies_systemd_and_stops_cleanly_on_sigterm(tmp_path
             proc.kill()
             proc.wait()
         notify.close()
+
+
+def test_without_tls_and_access_control_the_coordinator_refuses_to_start(tmp_path, capsys):
+    config = tmp_path / "fleet.toml"
+    config.write_text('[zenoh]\nlisten = ["tcp/127.0.0.1:7447"]\n')
+    assert cli.main(["run", "--config", str(config)]) == 2
+    err = capsys.readouterr().err
+    assert "refuses to start without mutual TLS and access control" in err and "insecure = true" in err
+    peer = ROOT / "systemd" / "zenoh-peer.json5"  # a config file without TLS nor an ACL is no better
+    config.write_text(f'[zenoh]\nlisten = ["tcp/127.0.0.1:7447"]\nconfig_file = "{peer}"\n')
+    assert cli.main(["run", "--config", str(config)]) == 2
+    assert "access_control/enabled is not true" in capsys.readouterr().err
 
 
 def test_a_bad_config_is_refused_naming_the_key(tmp_path, capsys):

@@ -212,7 +212,8 @@ def test_an_estopped_robot_never_rearms_after_a_watchdog_trip_until_release(rig)
     daemon.inbox.on_command("", FleetCommand(time.time(), CommandKind.ESTOP))
     assert wait_for(lambda: daemon.status().get("estopped") is True)
     pair.inject_axis_error(0, 0x800)
-    assert wait_for(lambda: daemon.status().get("mode") == "FAULT")
+    assert wait_for(lambda: daemon.status().get("mode") == "ESTOP+FAULT")  # both latches show
+    assert daemon.last_report.estopped and daemon.last_report.mode_text == "ESTOP+FAULT"
     time.sleep(2.0)
     assert pair.axes[0].state != CLOSED_LOOP and daemon.status()["rearms"] == 0
     daemon.inbox.on_command("", FleetCommand(time.time(), CommandKind.RELEASE))
@@ -255,7 +256,7 @@ def test_a_plan_stamped_in_the_future_never_outranks_the_coordinators_plans(rig)
         daemon.inbox.on_plan("", plan(time.time(), seq))
         time.sleep(0.15)
     assert daemon.last_plan_seq == 5
-    assert daemon.status()["rejected"] == {"plan_future": 1}
+    assert daemon.status()["rejected"]["by_reason"] == {"plan_future": 1}
     release = FleetCommand(time.time() + 3600.0, CommandKind.RELEASE)
     daemon.inbox.on_command("", release)
-    assert wait_for(lambda: daemon.status()["rejected"].get("command_future") == 1)
+    assert wait_for(lambda: daemon.status()["rejected"]["by_reason"].get("command_future") == 1)

@@ -47,8 +47,10 @@ def test_stale_plan_with_stop_fallback_or_without_a_track_gives_no_goal():
     assert local.goal(5.0, None, None, np.zeros(2)).position is None
 
 
-def test_an_older_plan_never_replaces_a_newer_one():
+def test_the_plan_offered_last_is_followed_whatever_its_stamp():
+    """The order is the plan gate's (epoch and sequence): a restarted coordinator whose clock runs 1 s behind
+    the old one's is followed at once."""
     src = GoalSource(GoalConfig(), "r0", ANCHOR)
-    src.offer_plan(plan(10.0, goal=(2.0, 4.0)))
-    src.offer_plan(plan(9.0, goal=(5.0, 5.0)))
+    src.offer_plan(plan(10.0, goal=(5.0, 5.0)))
+    src.offer_plan(plan(9.5, goal=(2.0, 4.0)))
     np.testing.assert_allclose(src.goal(10.1, None, None, np.zeros(2)).position, [3.0, 0.0], atol=1e-12)
