@@ -1,8 +1,10 @@
 """`follow-fleet run`: the coordinator process, the imperative shell around fleet.core.FleetCore.
 
 One zenoh session. zenoh's callback threads only store: the latest report per robot, joins and leaves
-(liveliness), fleet commands seen. The main thread runs the plan loop at `plan_rate`: the members' latest
-reports -> FleetCore.step(reports, now) -> the FormationPlan on sf/<fleet>/plan -> the recording -> systemd.
+(liveliness), fleet commands seen; a fleet command is also relayed at once to every robot linked here
+(fleet.command_relay), so an operator linked to the coordinator alone reaches the whole fleet. The main
+thread runs the plan loop at `plan_rate`: the members' latest reports -> FleetCore.step(reports, now) -> the
+FormationPlan on sf/<fleet>/plan -> the recording -> systemd.
 A robot whose token vanishes wakes the loop, so the next plan, made at once, leaves it out.
 
 The recording (--record, --foxglove) is written on a thread of its own (fleet.record_queue): a cycle hands
@@ -38,13 +40,14 @@ from typing import Any
 
 import zenoh
 
+from fleet.command_relay import CommandRelay
 from fleet.core import FleetCore, PlanSnapshot
 from fleet.fleet_config import CoordinatorConfig
 from fleet.operator import status_snapshot
 from fleet.record_queue import RecordQueue
 from msgs import keys, validate
 from msgs.errors import DecodeError
-from msgs.messages import FleetCommand, FormationPlan, RobotReport, TargetEstimate, TargetStatus
+from msgs.messages import CommandKind, FleetCommand, FormationPlan, RobotReport, TargetEstimate, TargetStatus
 from msgs.parent_watch import watch_parent
 from msgs.rejections import Rejections
 from msgs.transport_security import require_secure
@@ -123,6 +126,7 @@ class Coordinator:
                                            cfg.limits, self.rejections, self._on_bad_report)
         self._command_sub = TypedSubscriber(session, keys.command(fleet), FleetCommand, self._on_command,
                                             cfg.limits, self.rejections)
+        self._relay = CommandRelay(session, fleet)
         self._status = serve_json(session, keys.coordinator_status(fleet), self.status)
         self._token = declare_alive(session, keys.coordinator_alive(fleet))
         log.info("coordinator up fleet=%s mode=%s plan_rate_hz=%.1f robot_lease_s=%.2f epoch=%016x", fleet,
@@ -175,9 +179,17 @@ class Coordinator:
     def _on_leave(self, _robot_id: str) -> None:
         self._wake.set()
 
-    def _on_command(self, _key: str, command: FleetCommand) -> None:
-        log.info("fleet command seen kind=%s robot_id=%s x=%.2f y=%.2f", command.kind.name,
-                 command.robot_id or "*", command.x, command.y)
+    def _on_command(self, key: str, command: FleetCommand) -> None:
+        if command.kind is not CommandKind.ESTOP:  # a stop is relayed whatever its stamp
+            try:
+                validate.check_stamp("FleetCommand", command.stamp, time.time(), self.cfg.max_clock_skew,
+                                     self.cfg.max_command_age)
+            except DecodeError as exc:
+                self.rejections.count(key, exc.reason, f"kind={command.kind.name} {exc}")
+                return
+        relayed = self._relay.offer(command)  # first: a stop must not wait for the log line
+        log.info("fleet command seen kind=%s robot_id=%s x=%.2f y=%.2f relayed=%s", command.kind.name,
+                 command.robot_id or "*", command.x, command.y, relayed)
         if self.fleet_log is not None:
             with self._lock:
                 self._pending_commands.append(command)
@@ -304,6 +316,7 @@ class Coordinator:
         self._token.undeclare()
         self._status.undeclare()
         self._command_sub.close()
+        self._relay.close()
         self._report_sub.close()
         self._presence.close()
         self._plan_pub.close()

@@ -38,6 +38,9 @@ class CoordinatorConfig:
     max_clock_skew: float = param(0.5, "a report stamped further in the future than this (by the "
                                        "coordinator's clock) is dropped: it would outrank the robot's real "
                                        "reports", "s", lo=0.01, hi=10.0)
+    max_command_age: float = param(2.0, "a RELEASE or DESIGNATE command older than this (or stamped beyond "
+                                        "max_clock_skew ahead) is not relayed to the robots; an ESTOP always "
+                                        "is", "s", lo=0.01, hi=600.0)
     core: FleetConfig = param(FleetConfig(), "the formation planner (fleet.core)")
     limits: Limits = param(Limits(), "what a report or command received may say (msgs.validate)")
     zenoh: ZenohSettings = param(ZenohSettings(), "the coordinator's zenoh session; robots connect to its "

@@ -17,9 +17,10 @@ EXAMPLE = ROOT / "systemd" / "fleet.example.toml"
 def test_the_example_config_loads_and_the_operator_reaches_it_on_loopback():
     cfg = load(EXAMPLE)
     assert cfg.fleet == "hall" and cfg.core.mode == "potential" and cfg.plan_rate == 5.0
-    assert cfg.zenoh.listen == ("tcp/0.0.0.0:7447",) and not cfg.zenoh.multicast_scouting
+    assert cfg.zenoh.listen == ("tls/0.0.0.0:7447",) and not cfg.zenoh.multicast_scouting
+    assert cfg.zenoh.config_file.endswith("zenoh-coordinator-tls.json5") and not cfg.zenoh.insecure
     op = operator_settings(cfg)
-    assert op.connect == ("tcp/127.0.0.1:7447",) and op.listen == ()
+    assert op.connect == ("tls/127.0.0.1:7447",) and op.listen == ()
 
 
 def test_flags_override_the_file_and_are_checked_like_it(tmp_path):
