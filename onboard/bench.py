@@ -1,9 +1,13 @@
 """`follow-onboard bench`: scan-to-command latency of the whole onboard pipeline, per stage, as JSON.
 
+`--replay FILE` (or `--replay shipped`: onboard/replays/crowd-r0.sfreplay, 600 cycles of a robot in the
+crowd) times the same core over a recording of a robot's real inputs instead (onboard.replay); otherwise:
+
 A synthetic room (walls, a few pillars, a walking target) is scanned with 360 beams; each cycle runs
 `OnboardCore.step` with an ONNX policy and records every stage with time.perf_counter; then, as the daemon
 does once the motors have their command, `OnboardCore.correct_heading` (`scan_match_ms_*`, not part of the
-scan-to-command latency, but of the same 100 ms lidar period). The network's inference
+scan-to-command latency, but of the same 100 ms lidar period); `cycle_ms_*` is the two together. The
+network's inference
 alone is also timed in onnxruntime and, where torch and `models` are installed (not on a robot), in torch
 eager by `python -m models.policy_timing` in a separate process, so `onboard` itself never imports torch.
 """
@@ -118,6 +122,8 @@ def run(iterations: int = 2000, warmup: int = 100, beams: int = 360) -> dict:
         "total_ms_p99": _pct(total, 99),
         "scan_match_ms_p50": _pct(matching, 50),
         "scan_match_ms_p99": _pct(matching, 99),
+        "cycle_ms_p50": _pct(np.add(total, matching).tolist(), 50),
+        "cycle_ms_p99": _pct(np.add(total, matching).tolist(), 99),
     }
     for s in STAGES:
         result[f"{s}_ms_p50"] = _pct(stage[s], 50)
@@ -127,7 +133,53 @@ def run(iterations: int = 2000, warmup: int = 100, beams: int = 360) -> dict:
     return result
 
 
+def run_replay(path: str | Path, iterations: int = 2000, warmup: int = 100) -> dict:
+    """The same figures over a recorded robot's inputs (onboard.replay): the real work of a crowd cycle.
+    The recording is replayed from the start with a fresh core until `iterations` cycles are timed."""
+    from onboard.replay import read
+
+    cfg, header, cycles = read(path)
+    cycles = list(cycles)
+    spec = ObservationSpec()
+    policy = OnnxPolicy(SHIPPED_MODEL, spec)
+    stage: dict[str, list[float]] = {s: [] for s in STAGES}
+    total: list[float] = []
+    matching: list[float] = []
+    done = 0
+    while len(total) < iterations:
+        core = OnboardCore(cfg, spec, policy)
+        for c in cycles:
+            t0 = time.perf_counter()
+            out = core.step(c.scan, c.wheels, c.plan, None if c.plan is None else c.plan.target, c.now,
+                            clock=time.perf_counter)
+            t1 = time.perf_counter()
+            core.correct_heading()
+            t2 = time.perf_counter()
+            done += 1
+            if done > warmup and len(total) < iterations:
+                total.append(t1 - t0)
+                matching.append(t2 - t1)
+                for s in STAGES:
+                    stage[s].append(out.stage_s[s])
+    cycle = np.add(total, matching).tolist()
+    result: dict = {"replay": str(path), "source": header.get("source", ""), "cycles": len(cycles),
+                    "iterations": iterations, "model": SHIPPED_MODEL.name,
+                    "total_ms_p50": _pct(total, 50), "total_ms_p99": _pct(total, 99),
+                    "scan_match_ms_p50": _pct(matching, 50), "scan_match_ms_p99": _pct(matching, 99),
+                    "cycle_ms_p50": _pct(cycle, 50), "cycle_ms_p99": _pct(cycle, 99)}
+    for s in STAGES:
+        result[f"{s}_ms_p50"] = _pct(stage[s], 50)
+        result[f"{s}_ms_p99"] = _pct(stage[s], 99)
+    return result
+
+
 def main(args) -> int:
+    if args.replay is not None:
+        from onboard.replay import SHIPPED_REPLAY
+
+        path = SHIPPED_REPLAY if args.replay == "shipped" else Path(args.replay)
+        print(json.dumps(run_replay(path, iterations=args.iterations, warmup=args.warmup)))
+        return 0
     result = run(iterations=args.iterations, warmup=args.warmup)
     print(json.dumps(result))
     return 0

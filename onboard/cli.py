@@ -75,6 +75,9 @@ def add_bench(sub) -> None:
     )
     bench.add_argument("--iterations", type=int, default=2000, help="timed cycles")
     bench.add_argument("--warmup", type=int, default=100, help="untimed cycles first")
+    bench.add_argument("--replay", metavar="FILE", default=None,
+                       help="time the core over a recording of a robot's inputs (follow-sim record-replay); "
+                            "'shipped': onboard/replays/crowd-r0.sfreplay")
     bench.set_defaults(func=_bench)
 
 

@@ -136,6 +136,32 @@ def add_eval(sub) -> None:
     p.set_defaults(func=_eval)
 
 
+def _record_replay(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from sim_hil.replay_record import record
+    from sim_hil.sil.run import resolve_model
+
+    with tqdm(total=args.cycles, desc="record-replay", unit="cycle", file=sys.stderr) as bar:
+        model = resolve_model(args.model)
+        result = record(args.out, args.scenario, args.seed, args.robot, args.cycles, model,
+                        progress=bar.update)
+    print(json.dumps(result))
+    return 0
+
+
+def add_record_replay(sub) -> None:
+    p = sub.add_parser("record-replay", help="one robot's inputs from a fast-fleet run, for follow-onboard "
+                                             "bench --replay (onboard.replay)")
+    p.add_argument("--scenario", default="crowd")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--robot", type=int, default=0, help="index of the robot whose inputs are recorded")
+    p.add_argument("--cycles", type=int, default=600)
+    p.add_argument("--model", default="auto", help="ONNX policy; auto: the shipped one")
+    p.add_argument("--out", required=True, help="the replay file to write")
+    p.set_defaults(func=_record_replay)
+
+
 def _wheel_bias(text: str) -> tuple[str, float]:
     robot, sep, value = text.partition("=")
     try:
@@ -230,6 +256,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_demo(sub)
     add_eval(sub)
     add_run(sub)
+    add_record_replay(sub)
     return parser
 
 
