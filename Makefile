@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench soak clean
+.PHONY: demo test lint bench bench-compare soak clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -39,6 +39,11 @@ bench: $(STAMP)
 	$(BIN)/follow-sim bench
 	$(BIN)/follow-onboard bench
 	$(BIN)/follow-fleet bench
+
+# Speed as ratios against a base commit, side by side: `make bench-compare BASE=3960bc4` (about 10 min).
+BASE ?= 3960bc4
+bench-compare: $(STAMP)
+	$(BIN)/follow-sim bench-compare --base $(BASE)
 
 clean:
 	rm -rf $(VENV) out

@@ -162,6 +162,21 @@ def add_record_replay(sub) -> None:
     p.set_defaults(func=_record_replay)
 
 
+def _bench_compare(args: argparse.Namespace) -> int:
+    from sim_hil.bench_compare import compare
+
+    print(json.dumps(compare(args.base, args.rounds)))
+    return 0
+
+
+def add_bench_compare(sub) -> None:
+    p = sub.add_parser("bench-compare", help="the benchmarks here and at a base commit, alternately; the "
+                                             "JSON of the ratios of the medians on the last line")
+    p.add_argument("--base", required=True, help="the base commit (checked out into a temporary worktree)")
+    p.add_argument("--rounds", type=int, default=3, help="runs of every benchmark on each side")
+    p.set_defaults(func=_bench_compare)
+
+
 def _wheel_bias(text: str) -> tuple[str, float]:
     robot, sep, value = text.partition("=")
     try:
@@ -257,6 +272,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_eval(sub)
     add_run(sub)
     add_record_replay(sub)
+    add_bench_compare(sub)
     return parser
 
 
