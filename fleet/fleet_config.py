@@ -98,18 +98,8 @@ def _read(path: str | Path) -> dict:
         raise ConfigError(f"{path}: invalid TOML: {exc}") from exc
 
 
-_ANY_HOST = {"0.0.0.0": "127.0.0.1", "[::]": "[::1]"}
-
-
 def operator_settings(cfg: CoordinatorConfig) -> ZenohSettings:
-    """How the operator CLI on the coordinator's machine reaches it: connect to its listen endpoints (an
-    any-address listener is reached on loopback), or through the same router in client mode. The CLI itself
-    listens nowhere; it links to the robots by gossip (docs/deploy.md)."""
-    if cfg.zenoh.mode == "client":
-        return ZenohSettings(mode="client", connect=cfg.zenoh.connect, config_file=cfg.zenoh.config_file)
-    endpoints = []
-    for endpoint in cfg.zenoh.listen:
-        proto, _, address = endpoint.partition("/")
-        host, sep, port = address.rpartition(":")
-        endpoints.append(f"{proto}/{_ANY_HOST.get(host, host)}{sep}{port}" if sep else endpoint)
-    return ZenohSettings(connect=tuple(endpoints) or cfg.zenoh.connect)
+    """How the operator CLI on the coordinator's machine reaches it (fleet.operator.operator_settings)."""
+    from fleet.operator import operator_settings as from_zenoh
+
+    return from_zenoh(cfg.zenoh)

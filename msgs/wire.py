@@ -17,6 +17,7 @@ import numpy as np
 
 from msgs import validate
 from msgs.errors import DecodeError
+from msgs.framing import FLEET_COMMAND, HEADER, MAGIC, VERSION, command_body, frame
 from msgs.geometry import Pose2D
 from msgs.messages import (
     CommandKind,
@@ -31,9 +32,6 @@ from msgs.messages import (
     WheelState,
 )
 
-MAGIC = b"SF"
-VERSION = 4  # 2: FormationPlan.robot_positions; 3: RobotReport.rearms; 4: plan epoch, report estopped
-HEADER = struct.Struct("<2sBBI")
 MAX_MESSAGE_BYTES = 1 << 20  # 1 MiB: a 100-robot plan or a 4096-beam scan fit many times over
 MAX_STRING_BYTES = 255
 MAX_ARRAY_LEN = 65536
@@ -45,7 +43,7 @@ TYPE_IDS: dict[type, int] = {
     TargetEstimate: 4,
     RobotReport: 5,
     FormationPlan: 6,
-    FleetCommand: 7,
+    FleetCommand: FLEET_COMMAND,
 }
 _TYPES = {v: k for k, v in TYPE_IDS.items()}
 # the f64 fields at the head of a LaserScan and a TargetEstimate body, in wire order (docs/protocol.md)
@@ -243,10 +241,7 @@ def _write_body(w: _Writer, m) -> None:
         w.array(m.robot_positions, "<f8", cols=2)
         w.u64(m.epoch)
     elif isinstance(m, FleetCommand):
-        w.f64(m.stamp)
-        w.u8(int(m.kind))
-        w.string(m.robot_id)
-        w.f64(m.x, m.y)
+        w.parts.append(command_body(m.stamp, int(m.kind), m.robot_id, m.x, m.y))
     else:
         raise TypeError(f"no wire format for {type(m).__name__}")
 
@@ -319,7 +314,7 @@ def encode(message) -> bytes:
     body = w.bytes()
     if HEADER.size + len(body) > MAX_MESSAGE_BYTES:
         raise ValueError(f"{type(message).__name__} of {len(body)} bytes exceeds the {MAX_MESSAGE_BYTES} cap")
-    return HEADER.pack(MAGIC, VERSION, type_id, len(body)) + body
+    return frame(type_id, body)
 
 
 def decode(payload: bytes | bytearray | memoryview, expect: type | None = None,

@@ -96,10 +96,13 @@ class FakeRobot:
         self._thread.start()
 
     def report(self, now: float) -> RobotReport:
+        """FOLLOW_PLAN, or ESTOP from an e-stop addressed to it until a release (the operator confirms it)."""
         cov = np.diag([0.01, 0.01, 0.04, 0.04])
         target = TargetEstimate(now, *TARGET, 0.0, 0.0, cov, TargetStatus.TRACKING)
-        return RobotReport(self.robot_id, now, Pose2D(*self.xy, 0.0), 0.0, 0.0, RobotMode.FOLLOW_PLAN, target,
-                           self.points)
+        latched = [c.kind for _, c in self.commands.snapshot() if c.robot_id in ("", self.robot_id)
+                   and c.kind in (CommandKind.ESTOP, CommandKind.RELEASE)]
+        mode = RobotMode.ESTOP if latched and latched[-1] is CommandKind.ESTOP else RobotMode.FOLLOW_PLAN
+        return RobotReport(self.robot_id, now, Pose2D(*self.xy, 0.0), 0.0, 0.0, mode, target, self.points)
 
     def _report_loop(self) -> None:
         while not self._closed.wait(0.1):
