@@ -177,6 +177,25 @@ def add_bench_compare(sub) -> None:
     p.set_defaults(func=_bench_compare)
 
 
+def _bench_estop(args: argparse.Namespace) -> int:
+    from sim_hil.sil import estop_bench
+
+    return estop_bench.run(args)
+
+
+def add_bench_estop(sub) -> None:
+    p = sub.add_parser("bench-estop", help="follow-fleet estop and the console's key: time to zero wheel "
+                                           "commands on every emulated controller (sim_hil.sil.estop_bench)")
+    p.add_argument("--tries", type=int, default=20, help="e-stops measured per way (CLI, console)")
+    p.add_argument("--robots", type=int, default=3, help="robots in the fleet")
+    p.add_argument("--scenario", default="crowd", help="a shipped scenario name or a scenario TOML")
+    p.add_argument("--model", default="auto",
+                   help="the robots' policy: 'auto' the shipped one, '' the dynamic-window planner")
+    p.add_argument("--out", default="out/estop-bench", help="run folder parent (configs, logs)")
+    p.add_argument("--seed", type=int, default=0, help="world seed")
+    p.set_defaults(func=_bench_estop)
+
+
 def _wheel_bias(text: str) -> tuple[str, float]:
     robot, sep, value = text.partition("=")
     try:
@@ -273,6 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_run(sub)
     add_record_replay(sub)
     add_bench_compare(sub)
+    add_bench_estop(sub)
     return parser
 
 

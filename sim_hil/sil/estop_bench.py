@@ -261,16 +261,6 @@ def measure(tries: int, cfg: SilConfig, progress: Callable[[str], None]) -> dict
     }
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--tries", type=int, default=20, help="e-stops measured per way (CLI, console)")
-    p.add_argument("--robots", type=int, default=3, help="robots in the fleet")
-    p.add_argument("--scenario", default="crowd", help="a shipped scenario name or a scenario TOML")
-    p.add_argument("--model", default="auto",
-                   help="the robots' policy: 'auto' the shipped one, '' the dynamic-window planner")
-    p.add_argument("--out", default="out/estop-bench", help="run folder parent (configs, logs)")
-    p.add_argument("--seed", type=int, default=0, help="world seed")
-
-
 def run(args: argparse.Namespace) -> int:
     cfg = SilConfig(scenario=args.scenario, robots=args.robots, seed=args.seed, out=Path(args.out),
                     model=args.model, record_mcap=False)
@@ -288,10 +278,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sim_hil.sil.estop_bench",
-                                     description=__doc__.split("\n")[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
+    """`python -m sim_hil.sil.estop_bench ARGS` is `follow-sim bench-estop ARGS` (its arguments are there)."""
+    from sim_hil.cli import main as follow_sim
+
+    return follow_sim(["bench-estop", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":
