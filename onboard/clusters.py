@@ -121,6 +121,7 @@ def segment(
     if not full_circle:
         joined[-1] = False
     if joined.all():
+        k = 0
         order = np.arange(n)
         new = np.zeros(n, dtype=bool)
         new[0] = True
@@ -132,24 +133,23 @@ def segment(
     keep = ok[order]
     order, new = order[keep], new[keep]
     starts = np.flatnonzero(new)
-    ends = np.append(starts[1:], order.size) - 1
+    size = order.size
+    # in beam order, a cluster across the seam last: the walk (beams k..n-1, then 0..k-1) turned to start at
+    # its first cluster that begins before beam k, instead of sorting the clusters and gathering their points
+    m = int(np.count_nonzero(order[starts] >= k))
+    if 0 < m < len(starts):
+        turn = int(starts[m])
+        order = np.concatenate((order[turn:], order[:turn]))
+        starts = np.concatenate((starts[m:] - turn, starts[:m] + (size - turn)))
+    ends = np.empty_like(starts)
+    ends[:-1] = starts[1:] - 1
+    ends[-1] = size - 1
+    counts = ends - starts + 1
     pts = points[order]
     sums = np.add.reduceat(pts, starts, axis=0)
-    counts = np.diff(np.append(starts, order.size))
     chord = pts[ends] - pts[starts]
     widths = np.hypot(chord[:, 0], chord[:, 1])
     centroids = sums / counts[:, None]
     off = pts - np.repeat(centroids, counts, axis=0)
     extents = np.maximum.reduceat(np.hypot(off[:, 0], off[:, 1]), starts)
-    # in beam order (a cluster across the seam last), each cluster's points with it
-    order_k = np.argsort(order[starts], kind="stable")
-    rows = np.repeat(starts[order_k] - (np.cumsum(counts[order_k]) - counts[order_k]), counts[order_k])
-    return Clusters(
-        pts[rows + np.arange(rows.size)],
-        counts[order_k],
-        centroids[order_k],
-        widths[order_k],
-        extents[order_k],
-        order[starts][order_k],
-        order[ends][order_k],
-    )
+    return Clusters(pts, counts, centroids, widths, extents, order[starts], order[ends])

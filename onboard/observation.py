@@ -123,12 +123,14 @@ def build_observation(
         raise ValueError(f"goals shape {goals.shape[-2:]} != spec {(spec.goal_history, 2)}")
     if velocity.shape[-1] != 2:
         raise ValueError(f"velocity shape {velocity.shape} must end in 2")
+    # np.minimum(np.maximum(.)) is np.clip's arithmetic (NaN stays NaN) without its per-call dispatch, which
+    # cost more than the clipping of these few values on the robot
     r = spec.goal_range
-    g = (np.clip(goals, -r, r) + r) / (2.0 * r)
+    g = (np.minimum(np.maximum(goals, -r), r) + r) / (2.0 * r)
     low, high = spec.action_low, spec.action_high
-    vel = np.clip((velocity - low) / (high - low), 0.0, 1.0)
+    vel = np.minimum(np.maximum((velocity - low) / (high - low), 0.0), 1.0)
     return {
-        "maps": np.clip(maps, 0.0, 1.0)[..., None, :, :, :],
+        "maps": np.minimum(np.maximum(maps, 0.0), 1.0)[..., None, :, :, :],
         "goals": g.astype(np.float32),
         "velocity": vel.astype(np.float32),
     }

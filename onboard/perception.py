@@ -10,6 +10,7 @@ base_link frame every cycle: one exact rigid transform per point, no resampling 
 from __future__ import annotations
 
 import functools
+import math
 from collections import deque
 
 import numpy as np
@@ -43,11 +44,21 @@ def beam_directions(angle_min: float, angle_increment: float, beams: int) -> tup
 
 
 def beams_in_base(scan: LaserScan, mount: Pose2D) -> np.ndarray:
-    """(beams, 2) every beam's return in base_link, NaN rows for invalid beams (the beam order kept)."""
-    ok = beam_mask(scan)
+    """(beams, 2) every beam's return in base_link, NaN rows for invalid beams (the beam order kept).
+
+    `beam_mask` and `mount.apply` written out (the same arithmetic, in the same order): their per-call set-up
+    (a second conversion of the ranges, an error-state context, the stacked laser-frame points) was most of
+    this function's time at 360 beams."""
+    r = np.asarray(scan.ranges, dtype=np.float64)
+    ok = np.isfinite(r) & (r >= scan.range_min) & (r <= scan.range_max)  # comparing NaN warns of nothing
     cos_a, sin_a = beam_directions(float(scan.angle_min), float(scan.angle_increment), ok.size)
-    r = np.where(ok, np.asarray(scan.ranges, dtype=np.float64), np.nan)
-    return mount.apply(np.stack([r * cos_a, r * sin_a], axis=-1))
+    r = np.where(ok, r, np.nan)
+    x, y = r * cos_a, r * sin_a
+    c, s = math.cos(mount.theta), math.sin(mount.theta)
+    out = np.empty((r.size, 2))
+    out[:, 0] = mount.x + c * x - s * y
+    out[:, 1] = mount.y + s * x + c * y
+    return out
 
 
 def scan_to_points(scan: LaserScan, mount: Pose2D) -> np.ndarray:

@@ -34,6 +34,9 @@ from scipy.spatial import cKDTree
 from msgs.config import param
 from msgs.geometry import Pose2D
 
+_EYE3 = np.eye(3)
+_EYE3.flags.writeable = False
+
 
 @dataclass(frozen=True, slots=True)
 class ScanMatchConfig:
@@ -146,24 +149,34 @@ class ScanMatcher:
         c = self.cfg
         if len(local) < c.min_pairs:
             return None
+        data, normals = self._tree.data, self._normals
+        lx, ly = local[:, 0], local[:, 1]
         angle, shift = 0.0, np.zeros(2)
         residual = np.zeros(0)
+        turned = np.empty_like(local)
         for _ in range(c.iterations):
-            turned = Pose2D(0.0, 0.0, angle).apply(local)
+            # Pose2D(0, 0, angle).apply(local), inline: the same numbers without its per-call set-up
+            ca, sa = math.cos(angle), math.sin(angle)
+            turned[:, 0] = ca * lx - sa * ly
+            turned[:, 1] = sa * lx + ca * ly
             moved = turned + robot[:2] + shift
             d, j = self._tree.query(moved, distance_upper_bound=c.max_pair_distance)
-            ok = np.isfinite(d)
-            if ok.sum() < c.min_pairs:
+            ok = d < math.inf
+            pick = np.flatnonzero(ok)
+            if len(pick) < c.min_pairs:
                 return None
-            n = self._normals[j[ok]]
-            r = np.einsum("ij,ij->i", moved[ok] - self._tree.data[j[ok]], n)
+            j = j[pick]
+            n = normals[j]
+            r = np.einsum("ij,ij->i", moved[pick] - data[j], n)
             size = np.abs(r)
             k = max(int(c.keep * len(size)) - 1, 0)
-            fit = size <= np.partition(size, k)[k]
-            n, r, arm = n[fit], r[fit], turned[ok][fit]
+            fit = np.flatnonzero(size <= np.partition(size, k)[k])
+            n, r, arm = n[fit], r[fit], turned[pick[fit]]
             # d(residual) / d(angle, shift): the normal against the point's arm turned by 90 degrees, and n
-            jac = np.stack([n[:, 1] * arm[:, 0] - n[:, 0] * arm[:, 1], n[:, 0], n[:, 1]], axis=-1)
-            step = np.linalg.solve(jac.T @ jac + c.damping * len(r) * np.eye(3), -jac.T @ r)
+            jac = np.empty((len(fit), 3))
+            jac[:, 0] = n[:, 1] * arm[:, 0] - n[:, 0] * arm[:, 1]
+            jac[:, 1:] = n
+            step = np.linalg.solve(jac.T @ jac + c.damping * len(r) * _EYE3, -jac.T @ r)
             angle += float(step[0])
             shift = shift + step[1:]
             residual = r
