@@ -125,8 +125,9 @@ class FastFleet:
         self._plan_wire = None
         target = plan.target if plan is not None else None
         ranges = w.scan_ranges_target_behind_wall() if self.hide_target else None
-        pending = [core.sense(w.scan(i, ranges), w.wheel_state(i), plan, target, now)
-                   for i, core in enumerate(self.robots)]
+        # every robot's sensors at once: the world's scans and wheels are one batch per step
+        pending = [core.sense(scan, wheels, plan, target, now)
+                   for core, scan, wheels in zip(self.robots, w.scans(ranges), w.wheel_states(), strict=True)]
         commands = self._plan_commands(pending)
         outputs = []
         for core, p, command in zip(self.robots, pending, commands, strict=True):

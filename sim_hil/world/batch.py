@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import numba
 import numpy as np
 
 from msgs.messages import WheelState
@@ -99,6 +100,7 @@ class BatchWorld:
         self._episodes: list[_Episode | None] = [None] * B
         self._alloc(*self._needs(scenarios))
         self._scan_cache: tuple[np.ndarray, np.ndarray] | None = None  # (noise-free, noisy) ranges
+        self._lidar_draws: tuple[np.ndarray, np.ndarray] | None = None  # reused buffers: noise, dropout draws
         for b, sc in enumerate(scenarios):
             self.reset(b, sc)
 
@@ -287,8 +289,11 @@ class BatchWorld:
         """Wheels turn by the ground travel over their true radius, plus slip; speeds carry white noise."""
         enc, spec = self.robot_spec.encoders, self.robot_spec
         nominal = wheel_speeds(vel, spec.wheel_radius, spec.track_width) * self.dt / self._wheel_scale
-        slip = np.stack([r.standard_normal((self.n_robots, 2)) for r in self._rng_enc])
-        noise = np.stack([r.standard_normal((self.n_robots, 2)) for r in self._rng_enc])
+        # per world the slip, then the noise: one draw of both (a normal draw continues where the last ended)
+        draws = np.empty((self.n_worlds, 2) + nominal.shape[1:])
+        for b, r in enumerate(self._rng_enc):
+            r.standard_normal(out=draws[b])
+        slip, noise = draws[:, 0], draws[:, 1]
         turned = nominal * (1.0 + enc.slip_std * slip)
         self.wheel_positions += turned
         self.wheel_velocities = turned / self.dt + enc.noise_std * noise
@@ -376,22 +381,19 @@ class BatchWorld:
 
     def _collisions(self, poses: np.ndarray) -> np.ndarray:
         """(B, R, 4) contact of each robot's body, at its new pose, with each kind of thing."""
-        r = self.robot_spec.radius
-        xy = poses[..., :2]
-        B, R = xy.shape[:2]
-        kinds = np.zeros((B, R, 4), dtype=bool)
-        kinds[..., 0] = batch_static_distance(xy, self.segments, self.pillars) < r
-        ped_d = np.linalg.norm(xy[:, :, None, :] - self.agent_pos[:, None, 1:, :], axis=-1)
-        kinds[..., 1] = (
-            (ped_d < r + self.agent_radius[:, None, 1:]) & (self.agent_radius[:, None, 1:] > 0)
-        ).any(-1)
-        rr = np.linalg.norm(xy[:, :, None, :] - xy[:, None, :, :], axis=-1)
-        rr[:, np.arange(R), np.arange(R)] = np.inf
-        mr = np.linalg.norm(xy[:, :, None, :] - self.mover_pos[:, None, :, :], axis=-1)
-        hit_mover = (mr < r + self.mover_radius[:, None, :]) & (self.mover_radius[:, None, :] > 0)
-        kinds[..., 2] = (rr < 2 * r).any(-1) | hit_mover.any(-1)
-        kinds[..., 3] = (
-            np.linalg.norm(xy - self.agent_pos[:, None, 0, :], axis=-1) < r + self.agent_radius[:, None, 0]
+        xy = np.ascontiguousarray(poses[..., :2])
+        kinds = np.zeros(xy.shape[:2] + (4,), dtype=bool)
+        static = np.empty(xy.shape[:2])
+        _static_distance_kernel(xy, self.segments, self.pillars, static)
+        _collisions_kernel(
+            xy,
+            float(self.robot_spec.radius),
+            static,
+            self.agent_pos,
+            self.agent_radius,
+            self.mover_pos,
+            self.mover_radius,
+            kinds,
         )
         return kinds
 
@@ -449,31 +451,28 @@ class BatchWorld:
             lidar.beams,
             lidar.range_max,
         )
-        shape = ranges.shape[1:]
-        noisy = np.empty_like(ranges)
+        # Each world's draws come from its own generator, in its own order (noise, then dropouts); the
+        # arithmetic on them is one pass over the whole batch.
+        if self._lidar_draws is None or self._lidar_draws[0].shape != ranges.shape:
+            self._lidar_draws = (np.empty_like(ranges), np.empty_like(ranges))
+        noise, uniform = self._lidar_draws
         for b, rng in enumerate(self._rng_lidar):
-            noise = rng.standard_normal(shape, dtype=np.float32)
-            drop = rng.random(shape, dtype=np.float32) < lidar.dropout_prob
-            row = ranges[b] + np.float32(lidar.noise_std) * noise
-            row[drop | (row < lidar.range_min) | (row > lidar.range_max)] = np.inf
-            noisy[b] = row
+            rng.standard_normal(dtype=np.float32, out=noise[b])
+            rng.random(dtype=np.float32, out=uniform[b])
+        noisy = ranges + np.float32(lidar.noise_std) * noise
+        noisy[(uniform < lidar.dropout_prob) | (noisy < lidar.range_min) | (noisy > lidar.range_max)] = np.inf
         self._scan_cache = (ranges, noisy)
         return self._scan_cache
 
     def wheel_states(self) -> list[list[WheelState]]:
         """[b][i] encoder reading of robot i in world b (cumulative wheel angles, rad; speeds, rad/s)."""
+        # tolist: the same Python floats as float() of each element, in three conversions instead of 5 B R
+        stamps, positions, speeds = (
+            x.tolist() for x in (self.time, self.wheel_positions, self.wheel_velocities)
+        )
         return [
-            [
-                WheelState(
-                    float(self.time[b]),
-                    float(self.wheel_positions[b, i, 0]),
-                    float(self.wheel_positions[b, i, 1]),
-                    float(self.wheel_velocities[b, i, 0]),
-                    float(self.wheel_velocities[b, i, 1]),
-                )
-                for i in range(self.n_robots)
-            ]
-            for b in range(self.n_worlds)
+            [WheelState(stamp, *position, *speed) for position, speed in zip(ps, vs, strict=True)]
+            for stamp, ps, vs in zip(stamps, positions, speeds, strict=True)
         ]
 
     # ----- ground truth -----------------------------------------------------------------------------------
@@ -527,22 +526,109 @@ class BatchWorld:
 
 def batch_static_distance(xy: np.ndarray, segments: np.ndarray, pillars: np.ndarray) -> np.ndarray:
     """(B, N, 2) points, (B, S, 4), (B, C, 3) -> (B, N) distance to the nearest wall or pillar surface."""
-    a = segments[:, None, :, 0:2]
-    d = segments[:, None, :, 2:4] - a
-    rel = xy[:, :, None, :] - a
-    t = np.clip(np.sum(rel * d, axis=-1) / np.maximum(np.sum(d * d, axis=-1), 1e-12), 0.0, 1.0)
-    best = np.full(xy.shape[:2], np.inf)
-    if segments.shape[1]:
-        best = np.linalg.norm(rel - t[..., None] * d, axis=-1).min(axis=-1)
-    if pillars.shape[1]:
-        dc = np.linalg.norm(xy[:, :, None, :] - pillars[:, None, :, 0:2], axis=-1) - pillars[:, None, :, 2]
-        dc = np.where(pillars[:, None, :, 2] > 0, np.maximum(dc, 0.0), np.inf)
-        best = np.minimum(best, dc.min(axis=-1))
+    B = np.broadcast_shapes(xy.shape[:1], segments.shape[:1], pillars.shape[:1])[0]
+    out = np.empty((B, xy.shape[1]))
+    _static_distance_kernel(
+        np.ascontiguousarray(np.broadcast_to(xy, (B,) + xy.shape[1:]), dtype=np.float64),
+        np.ascontiguousarray(np.broadcast_to(segments, (B,) + segments.shape[1:]), dtype=np.float64),
+        np.ascontiguousarray(np.broadcast_to(pillars, (B,) + pillars.shape[1:]), dtype=np.float64),
+        out,
+    )
+    return out
+
+
+# The kernels below compute what the array expressions they replaced computed, operation for operation in the
+# same order (a sum over the trailing axis of 2 is (0 + a) + b, as numpy's reduction adds), so that a seeded
+# episode stays the same to the last bit; numba only saves the temporaries and the passes over them.
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _static_distance_kernel(xy, segments, pillars, out):
+    n_worlds, n_points, n_segs, n_pils = xy.shape[0], xy.shape[1], segments.shape[1], pillars.shape[1]
+    for b in range(n_worlds):
+        for i in range(n_points):
+            px, py = xy[b, i, 0], xy[b, i, 1]
+            best = np.inf
+            if n_segs:
+                for j in range(n_segs):
+                    ax, ay = segments[b, j, 0], segments[b, j, 1]
+                    dx, dy = segments[b, j, 2] - ax, segments[b, j, 3] - ay
+                    rx, ry = px - ax, py - ay
+                    t = ((0.0 + rx * dx) + ry * dy) / max((0.0 + dx * dx) + dy * dy, 1e-12)
+                    t = t if t > 0.0 else 0.0
+                    t = t if t < 1.0 else 1.0
+                    cx, cy = rx - t * dx, ry - t * dy
+                    d = math.sqrt((0.0 + cx * cx) + cy * cy)
+                    if j == 0 or d < best:
+                        best = d
+            for j in range(n_pils):
+                r = pillars[b, j, 2]
+                if r > 0.0:
+                    rx, ry = px - pillars[b, j, 0], py - pillars[b, j, 1]
+                    d = math.sqrt((0.0 + rx * rx) + ry * ry) - r
+                    d = d if d > 0.0 else 0.0
+                    if d < best:
+                        best = d
+            out[b, i] = best
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _point_static_distance(px, py, segments, circles):
+    """`StaticMap.distance` of one point (pillars without the radius-0 padding of the batch arrays)."""
+    best = np.inf
+    if len(segments):
+        for j in range(len(segments)):
+            ax, ay = segments[j, 0], segments[j, 1]
+            dx, dy = segments[j, 2] - ax, segments[j, 3] - ay
+            rx, ry = px - ax, py - ay
+            t = ((0.0 + rx * dx) + ry * dy) / max((0.0 + dx * dx) + dy * dy, 1e-18)
+            t = t if t > 0.0 else 0.0
+            t = t if t < 1.0 else 1.0
+            cx, cy = rx - t * dx, ry - t * dy
+            d = math.sqrt((0.0 + cx * cx) + cy * cy)
+            if j == 0 or d < best:
+                best = d
+    for j in range(len(circles)):
+        rx, ry = px - circles[j, 0], py - circles[j, 1]
+        d = math.sqrt((0.0 + rx * rx) + ry * ry) - circles[j, 2]
+        d = d if d > 0.0 else 0.0
+        if d < best:
+            best = d
     return best
 
 
+@numba.njit(cache=True, error_model="numpy")
+def _collisions_kernel(xy, r, static, agent_pos, agent_radius, mover_pos, mover_radius, kinds):
+    """kinds (B, R, 4) in KINDS order; static (B, R): distance to walls and pillars."""
+    n_worlds, n_robots = xy.shape[0], xy.shape[1]
+    for b in range(n_worlds):
+        for i in range(n_robots):
+            x, y = xy[b, i, 0], xy[b, i, 1]
+            kinds[b, i, 0] = static[b, i] < r
+            for a in range(1, agent_pos.shape[1]):
+                ra = agent_radius[b, a]
+                dx, dy = x - agent_pos[b, a, 0], y - agent_pos[b, a, 1]
+                if math.sqrt((0.0 + dx * dx) + dy * dy) < r + ra and ra > 0.0:
+                    kinds[b, i, 1] = True
+                    break
+            for j in range(n_robots):
+                if j != i:
+                    dx, dy = x - xy[b, j, 0], y - xy[b, j, 1]
+                    if math.sqrt((0.0 + dx * dx) + dy * dy) < 2 * r:
+                        kinds[b, i, 2] = True
+                        break
+            for j in range(mover_pos.shape[1]):
+                rm = mover_radius[b, j]
+                dx, dy = x - mover_pos[b, j, 0], y - mover_pos[b, j, 1]
+                if math.sqrt((0.0 + dx * dx) + dy * dy) < r + rm and rm > 0.0:
+                    kinds[b, i, 2] = True
+                    break
+            dx, dy = x - agent_pos[b, 0, 0], y - agent_pos[b, 0, 1]
+            kinds[b, i, 3] = math.sqrt((0.0 + dx * dx) + dy * dy) < r + agent_radius[b, 0]
+
+
 def _clear(m, pos: np.ndarray, radius: float, placed: list) -> bool:
-    if m.distance(pos[None])[0] < radius + 0.1:
+    if _point_static_distance(float(pos[0]), float(pos[1]), m.segments, m.circles) < radius + 0.1:
         return False
     return all(np.hypot(*(pos - c[:2])) >= radius + c[2] + 0.1 for c in placed)
 

@@ -54,7 +54,7 @@ def cast_rays(
     return best
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _beam_span(rel_start, span, inc, beams):
     """First and last beam index (inclusive) with angle offset in [rel_start, rel_start + span]."""
     k0 = int(math.ceil(rel_start / inc - 1e-9))
@@ -62,7 +62,7 @@ def _beam_span(rel_start, span, inc, beams):
     return max(k0, 0), min(k1, beams - 1)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _scan_one(
     sx, sy, cos_b, sin_b, segs, nseg, circ, ncirc, owner, self_id, amin, inc, heading, beams, range_max, out
 ):
@@ -86,18 +86,19 @@ def _scan_one(
         start = a1 if delta >= 0.0 else a2
         span = abs(delta)
         rel = (start - heading - amin) % TWO_PI
+        num = x1 * ey - y1 * ex
         for shift in (0.0, -TWO_PI):
             k0, k1 = _beam_span(rel + shift, span, inc, beams)
+            # Branch-free (a miss is +inf; den == 0 divides to inf or nan and is masked).
             for k in range(k0, k1 + 1):
                 ux = cos_b[k]
                 uy = sin_b[k]
                 den = ux * ey - uy * ex
-                if den == 0.0:
-                    continue
-                tr = (x1 * ey - y1 * ex) / den
+                tr = num / den
                 s = (x1 * uy - y1 * ux) / den
-                if tr > 0.0 and s >= -1e-12 and s <= 1.0 + 1e-12 and tr < out[k]:
-                    out[k] = tr
+                hit = (den != 0.0) & (tr > 0.0) & (s >= -1e-12) & (s <= 1.0 + 1e-12)
+                tr = tr if hit else np.inf
+                out[k] = tr if tr < out[k] else out[k]
     for j in range(ncirc):
         r = circ[j, 2]
         if r <= 0.0 or owner[j] == self_id:
@@ -112,19 +113,18 @@ def _scan_one(
             continue
         half = math.asin(r / d)
         rel = (math.atan2(dy, dx) - half - heading - amin) % TWO_PI
+        c = d2 - r * r
         for shift in (0.0, -TWO_PI):
             k0, k1 = _beam_span(rel + shift, 2.0 * half, inc, beams)
             for k in range(k0, k1 + 1):
                 b = dx * cos_b[k] + dy * sin_b[k]
-                disc = b * b - (d2 - r * r)
-                if disc < 0.0:
-                    continue
-                tr = b - math.sqrt(disc)
-                if tr > 0.0 and tr < out[k]:
-                    out[k] = tr
+                disc = b * b - c
+                tr = b - math.sqrt(max(disc, 0.0))
+                tr = tr if (disc >= 0.0) & (tr > 0.0) else np.inf
+                out[k] = tr if tr < out[k] else out[k]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _scan_batch(poses, segs, nseg, circ, ncirc, owner, amin, inc, beams, range_max, out):
     n_worlds, n_robots = poses.shape[0], poses.shape[1]
     cos_b = np.empty(beams)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -102,18 +103,25 @@ class World:
     def scan(self, i: int, ranges: np.ndarray | None = None) -> LaserScan:
         """Robot i's lidar at `time`, in its `laser` frame (mount: robot_spec.lidar.mount). `ranges`: (R,
         beams) to use instead of `scan_ranges()` (`scan_ranges_target_behind_wall()`)."""
+        return self.scans(ranges, robots=(i,))[0]
+
+    def scans(self, ranges: np.ndarray | None = None, robots: Sequence[int] | None = None) -> list[LaserScan]:
+        """`scan(i, ranges)` for every robot i in `robots` (default: all, in order), the shared header made
+        once."""
         lidar = self.robot_spec.lidar
-        return LaserScan(
+        rows = self.scan_ranges() if ranges is None else ranges
+        header = dict(
             stamp=self.time,
             angle_min=lidar.angle_min,
             angle_increment=lidar.angle_increment,
             range_min=lidar.range_min,
             range_max=lidar.range_max,
-            ranges=(self.scan_ranges() if ranges is None else ranges)[i].copy(),
             time_increment=0.0,
             scan_time=1.0 / lidar.rate_hz,
             frame_id="laser",
         )
+        robots = range(self.n_robots) if robots is None else robots
+        return [LaserScan(ranges=rows[i].copy(), **header) for i in robots]
 
     def wheel_state(self, i: int) -> WheelState:
         b = self.batch
@@ -124,6 +132,10 @@ class World:
             float(b.wheel_velocities[0, i, 0]),
             float(b.wheel_velocities[0, i, 1]),
         )
+
+    def wheel_states(self) -> list[WheelState]:
+        """`wheel_state(i)` of every robot, in order."""
+        return self.batch.wheel_states()[0]
 
     # ----- ground truth -----------------------------------------------------------------------------------
     @property
