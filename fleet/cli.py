@@ -75,7 +75,9 @@ def _operator_link(args: argparse.Namespace):
 
 
 def _status(args: argparse.Namespace) -> int:
-    from fleet.operator import StatusError, StatusReader, render_status
+    from fleet.operator import StatusReader
+    from fleet.status_schema import StatusError
+    from fleet.status_screen import render_status
     from msgs.zenoh_session import QueryError, open_session
 
     settings, fleet = _operator_link(args)
@@ -99,7 +101,8 @@ def _watch(reader, args: argparse.Namespace) -> int:
     import shutil
 
     from fleet.console import HIDE_CURSOR, SHOW_CURSOR, screen_in_place
-    from fleet.operator import StatusError, render_status
+    from fleet.status_schema import StatusError
+    from fleet.status_screen import render_status
     from msgs.zenoh_session import QueryError
 
     tty = sys.stdout.isatty()

@@ -30,7 +30,9 @@ from typing import Any, TextIO
 
 import zenoh
 
-from fleet.operator import CommandSender, StatusError, StatusReader, clip, render_status, shows
+from fleet.operator import CommandSender, StatusReader, shows
+from fleet.status_schema import StatusError
+from fleet.status_screen import clip, render_status
 from msgs.messages import CommandKind, FleetCommand
 from msgs.zenoh_session import QueryError
 

@@ -43,8 +43,8 @@ import zenoh
 from fleet.command_relay import CommandRelay
 from fleet.core import FleetCore, PlanSnapshot
 from fleet.fleet_config import CoordinatorConfig
-from fleet.operator import status_snapshot
 from fleet.record_queue import RecordQueue
+from fleet.status_schema import status_snapshot
 from msgs import keys, validate
 from msgs.errors import DecodeError
 from msgs.messages import CommandKind, FleetCommand, FormationPlan, RobotReport, TargetEstimate, TargetStatus

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from fleet.console import screen_in_place
-from fleet.operator import status_snapshot
+from fleet.status_schema import status_snapshot
 from msgs import keys
 from msgs.geometry import Pose2D
 from msgs.messages import CommandKind, FleetCommand, RobotMode, RobotReport

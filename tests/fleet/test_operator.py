@@ -14,18 +14,9 @@ import pytest
 
 from fleet import cli
 from fleet.command_relay import UrgentRemotePublisher
-from fleet.operator import (
-    WIDTH,
-    CommandSender,
-    StatusError,
-    StatusReader,
-    check_status,
-    fetch_status,
-    link_from_config,
-    render_status,
-    send_and_confirm,
-    status_snapshot,
-)
+from fleet.operator import CommandSender, StatusReader, fetch_status, link_from_config, send_and_confirm
+from fleet.status_schema import StatusError, check_status, status_snapshot
+from fleet.status_screen import WIDTH, render_status
 from msgs import keys, wire
 from msgs.errors import ConfigError
 from msgs.framing import encode_command
