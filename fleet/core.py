@@ -213,7 +213,7 @@ class FleetCore:
         self._mapped = {r.robot_id: r.stamp for r in fresh}
         if not new:
             return
-        points = np.concatenate([np.asarray(r.scan_points, dtype=np.float64).reshape(-1, 2) for r in new])
+        points = np.concatenate([np.asarray(r.scan_points).reshape(-1, 2) for r in new], dtype=np.float64)
         self.map.add(max(r.stamp for r in new), points, robots, self.cfg.field.robot_radius,
                      target.position, self.cfg.field.target_radius)
 

@@ -118,24 +118,39 @@ class TargetFusion:
 
 def _measurements(estimates: Sequence[TargetEstimate], now: float,
                   cfg: FusionConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(M, 4) states and (M, 4, 4) covariances of the usable TRACKING estimates, carried to `now`."""
-    zs, Rs = [], []
-    for e in estimates:
-        if e is None or e.status is not TargetStatus.TRACKING or e.frame_id != "fleet":
-            continue
-        z = np.array([e.x, e.y, e.vx, e.vy], dtype=np.float64)
-        R = np.asarray(e.covariance, dtype=np.float64)
-        if R.shape != (4, 4) or not (np.isfinite(z).all() and np.isfinite(R).all()):
-            continue
-        R = 0.5 * (R + R.T)
-        if np.linalg.eigvalsh(R)[0] <= 0.0:
-            continue
-        dt = max(0.0, now - e.stamp)
-        F = _transition(dt)
-        Q = Q_discrete_white_noise(2, dt, cfg.accel_std ** 2, block_size=2, order_by_dim=False) if dt else 0.0
-        zs.append(F @ z)
-        Rs.append(F @ R @ F.T + Q)
-    return np.array(zs).reshape(-1, 4), np.array(Rs).reshape(-1, 4, 4)
+    """(M, 4) states and (M, 4, 4) covariances of the usable TRACKING estimates, carried to `now`. All of
+    them at once, as stacks: numpy's stacked matmul and eigvalsh give each estimate the numbers it would get
+    alone, without a filterpy call and a handful of small arrays per robot."""
+    use = [(e, np.asarray(e.covariance, dtype=np.float64)) for e in estimates
+           if e is not None and e.status is TargetStatus.TRACKING and e.frame_id == "fleet"]
+    use = [(e, R) for e, R in use if R.shape == (4, 4)]
+    if not use:
+        return np.zeros((0, 4)), np.zeros((0, 4, 4))
+    z = np.array([[e.x, e.y, e.vx, e.vy] for e, _ in use], dtype=np.float64)
+    R = np.array([R for _, R in use])
+    finite = np.isfinite(z).all(axis=1) & np.isfinite(R).all(axis=(1, 2))
+    stamps = [e.stamp for (e, _), ok in zip(use, finite, strict=True) if ok]
+    z, R = z[finite], R[finite]
+    R = 0.5 * (R + R.transpose(0, 2, 1))
+    positive = np.linalg.eigvalsh(R)[:, 0] > 0.0
+    z, R = z[positive], R[positive]
+    dt = [max(0.0, now - s) for s, ok in zip(stamps, positive, strict=True) if ok]
+    F = np.tile(np.eye(4), (len(dt), 1, 1))
+    F[:, 0, 2] = F[:, 1, 3] = dt
+    Q = _white_noise(dt, cfg.accel_std ** 2)
+    return (F @ z[..., None])[..., 0], F @ R @ F.transpose(0, 2, 1) + Q
+
+
+def _white_noise(dt: list[float], var: float) -> np.ndarray:
+    """(len(dt), 4, 4) filterpy's Q_discrete_white_noise(2, dt, var, block_size=2, order_by_dim=False) for
+    each dt, with its arithmetic (zero for dt = 0)."""
+    Q = np.zeros((len(dt), 4, 4))
+    if dt:
+        q = np.array([((.25 * d ** 4) * var, (.5 * d ** 3) * var, (d ** 2) * var) for d in dt])
+        Q[:, [0, 1], [0, 1]] = q[:, :1]
+        Q[:, [0, 1, 2, 3], [2, 3, 0, 1]] = q[:, 1:2]
+        Q[:, [2, 3], [2, 3]] = q[:, 2:]
+    return Q
 
 
 def _combine(z: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

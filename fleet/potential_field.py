@@ -108,6 +108,14 @@ class PotentialField:
         self.band_idx = np.flatnonzero(self._outside_keepout & (self._r <= cfg.comfort_max))
         self._off_band = np.ones(grid.cells * grid.cells, dtype=bool)
         self._off_band[self.band_idx] = False
+        self._band_cone = self._in_cone[self.band_idx]
+        self._band_attract = self._attract[self.band_idx]
+        # The fallback's cells, everything outside the keep-out, and where the band's lie among them.
+        self._outside_idx = np.flatnonzero(self._outside_keepout)
+        self._outside_cone = self._in_cone[self._outside_idx]
+        self._outside_attract = self._attract[self._outside_idx]
+        self._band_in_outside = np.searchsorted(self._outside_idx, self.band_idx)
+        self._outside_off_band = self._off_band[self._outside_idx]
         self._centres = x[:, 0]  # cell centres along either axis (the grid is square), target frame
         # Free cells this close to the target seed the connectivity check: the target stands among them.
         self._seed_idx = np.flatnonzero(self._r <= cfg.inner_radius + grid.resolution)
@@ -139,11 +147,11 @@ class PotentialField:
         in_seeds[seeds] = True
         reachable = in_seeds[labels]
         idx = self.band_idx
-        admissible = reachable.ravel()[idx] & ~(moving & self._in_cone[idx])
+        admissible = reachable.ravel()[idx] & ~(moving & self._band_cone)
         if seen is not None:
             admissible[admissible] = seen(self.grid.flat_to_xy(idx[admissible]))
         return FieldState(self.grid, distance, reachable, moving, idx,
-                          self.obstacle_cost(distance.ravel()[idx]) + self._attract[idx], admissible, seen)
+                          self.obstacle_cost(distance.ravel()[idx]) + self._band_attract, admissible, seen)
 
     def _seeds(self, robots: np.ndarray | None) -> np.ndarray:
         """Flat indices of the cells whose free-space components are reachable: around the target and
@@ -168,11 +176,15 @@ class PotentialField:
 
     def fallback(self, state: FieldState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(idx, cost, admissible) over every cell outside the keep-out: where to look if the band is full."""
-        idx = np.flatnonzero(self._outside_keepout)
-        admissible = state.reachable.ravel()[idx] & ~(state.moving & self._in_cone[idx])
+        idx = self._outside_idx
+        admissible = state.reachable.ravel()[idx] & ~(state.moving & self._outside_cone)
         if state.seen is not None:
-            admissible[admissible] = state.seen(self.grid.flat_to_xy(idx[admissible]))
-        cost = self.obstacle_cost(state.distance.ravel()[idx]) + self._attract[idx]
+            # The band's cells were judged in `evaluate` (whether a point was seen free does not depend on
+            # the other points asked about with it); only the cells beyond it are asked about.
+            admissible[self._band_in_outside] = state.band_admissible
+            rest = admissible & self._outside_off_band
+            admissible[rest] = state.seen(self.grid.flat_to_xy(idx[rest]))
+        cost = self.obstacle_cost(state.distance.ravel()[idx]) + self._outside_attract
         return idx, cost, admissible
 
     def cost_grid(self, state: FieldState, points: np.ndarray | None = None) -> np.ndarray:
