@@ -18,6 +18,7 @@ import pytest
 from msgs import keys
 from msgs.messages import CommandKind, FleetCommand
 from msgs.zenoh_session import TypedPublisher
+from sim_hil.sil.estop_bench import zero_after
 from sim_hil.sil.run import FLEET, SilConfig, SilRun
 
 ESTOP_BOUND = 0.1  # s, issue 7: wheel commands at zero on the bus within 100 ms of the e-stop
@@ -26,19 +27,6 @@ LEASE = 2.0  # s: fleet.toml robot_lease (the coordinator's default), issue 7: 2
 
 def wheel_commands(sil: SilRun, i: int, since: float) -> list:
     return sil.rigs[i].pair.commands_since(since)
-
-
-def zero_after(commands: list, t0: float) -> float | None:
-    """Seconds from t0 until every node's commands are zero from then on; None if some never are."""
-    latest = 0.0
-    for node in {c.node_id for c in commands}:
-        mine = [c for c in commands if c.node_id == node and c.t >= t0]
-        nonzero = [k for k, c in enumerate(mine) if c.turns_per_s != 0.0]
-        first_zero = (nonzero[-1] + 1) if nonzero else 0
-        if first_zero >= len(mine):
-            return None
-        latest = max(latest, mine[first_zero].t - t0)
-    return latest
 
 
 def heading_to_goal(sil: SilRun, seconds: float) -> dict[str, tuple[float, float]]:
