@@ -73,9 +73,12 @@ class DiffDriveOdometry:
         return Odometry(ws.stamp, self.pose, self.v, self.w)
 
     def turn(self, center: np.ndarray, angle: float) -> None:
-        """Rotate the pose estimate by `angle` about the odom-frame point `center` (a heading correction)."""
-        (x, y), = turn_about(np.array([[self.pose.x, self.pose.y]]), center, angle)
-        self.pose = Pose2D(float(x), float(y), wrap_angle(self.pose.theta + angle))
+        """Rotate the pose estimate by `angle` about the odom-frame point `center` (a heading correction):
+        the rotation in plain floats."""
+        cx, cy = float(center[0]), float(center[1])
+        c, s = math.cos(angle), math.sin(angle)
+        px, py = self.pose.x - cx, self.pose.y - cy
+        self.pose = Pose2D(cx + c * px - s * py, cy + s * px + c * py, wrap_angle(self.pose.theta + angle))
 
     def wheel_speeds(self, v: float, w: float) -> tuple[float, float]:
         """Body (v, w) -> (left, right) wheel speeds in rad/s, with the same per-wheel signs."""
@@ -83,46 +86,66 @@ class DiffDriveOdometry:
         return self.cfg.left_sign * (v - 0.5 * w * b) / r, self.cfg.right_sign * (v + 0.5 * w * b) / r
 
 
-def turn_about(points: np.ndarray, center: np.ndarray, angle: float) -> np.ndarray:
-    """(N, 2) points rotated by `angle` about `center` (2,)."""
-    return Pose2D(float(center[0]), float(center[1]), angle).apply(np.asarray(points) - center[:2])
-
-
 class PoseHistory:
     """The last `capacity` odometry poses; `at(t)` interpolates (x, y, theta) at any stamp or array of stamps.
 
     Between samples: linear in x, y and in the unwrapped heading. Past the newest sample: extrapolated with
-    the
-    newest body velocity for at most `max_extrapolation` seconds (a scan can be stamped a few ms after the
-    last
-    encoder message); before the oldest sample: the oldest pose.
+    the newest body velocity for at most `max_extrapolation` seconds (a scan can be stamped a few ms after the
+    last encoder message); before the oldest sample: the oldest pose.
+
+    Heading corrections (`turn`) are applied lazily: each is logged, and a sample is turned by the ones it has
+    not had yet when it is read (the same rotation in plain floats), so it holds the same numbers
+    as if every correction had turned the whole buffer at once. The core reads the newest sample or two a
+    cycle; turning all of them every cycle (an array round trip) cost more than the rest of the bookkeeping.
     """
 
     def __init__(self, capacity: int = 64, max_extrapolation: float = 0.2) -> None:
-        self._buf: deque[tuple[float, float, float, float, float, float]] = deque(maxlen=capacity)
+        # samples [stamp, x, y, unwrapped theta, v, w, turns applied], oldest first
+        self._buf: deque[list[float]] = deque(maxlen=capacity)
         self.max_extrapolation = max_extrapolation
+        self._turns: list[tuple[float, float, float, float, float]] = []  # (cx, cy, cos, sin, angle)
+        self._first_turn = 0  # the number of the turn at _turns[0]
+        self._count = 0  # turns so far
 
     def __len__(self) -> int:
         return len(self._buf)
+
+    def _fresh(self, e: list[float]) -> list[float]:
+        """Sample `e` with every logged turn applied (in place)."""
+        if e[6] < self._count:
+            x, y, th = e[1], e[2], e[3]
+            for cx, cy, c, s, angle in self._turns[int(e[6]) - self._first_turn :]:
+                px, py = x - cx, y - cy
+                x, y, th = cx + c * px - s * py, cy + s * px + c * py, th + angle
+            e[1], e[2], e[3], e[6] = x, y, th, self._count
+        return e
 
     def add(self, odom: Odometry) -> None:
         if self._buf and odom.stamp <= self._buf[-1][0]:
             return
         theta = odom.pose.theta
         if self._buf:  # keep the heading unwrapped so interpolation never goes the long way round
-            prev = self._buf[-1][3]
+            prev = self._fresh(self._buf[-1])[3]
             theta = prev + math.remainder(theta - prev, 2.0 * math.pi)
-        self._buf.append((odom.stamp, odom.pose.x, odom.pose.y, theta, odom.v, odom.w))
+        self._buf.append([odom.stamp, odom.pose.x, odom.pose.y, theta, odom.v, odom.w, self._count])
 
     def turn(self, center: np.ndarray, angle: float) -> None:
         """Rotate every remembered pose by `angle` about the odom-frame point `center`: a heading correction
         moves the trajectory it rests on with it, so that interpolation stays continuous."""
         if not self._buf:
             return
-        a = np.asarray(self._buf)
-        a[:, 1:3] = turn_about(a[:, 1:3], center, angle)
-        a[:, 3] += angle
-        self._buf = deque(map(tuple, a.tolist()), maxlen=self._buf.maxlen)
+        self._turns.append((float(center[0]), float(center[1]), math.cos(angle), math.sin(angle), angle))
+        self._count += 1
+        if len(self._turns) > 2 * self._buf.maxlen:
+            # forget the turns every sample has had; if one lags far behind (no odometry for a long time)
+            # bring all up to date
+            first = int(min(e[6] for e in self._buf))
+            if self._count - first > self._buf.maxlen:
+                for e in self._buf:
+                    self._fresh(e)
+                first = self._count
+            del self._turns[: first - self._first_turn]
+            self._first_turn = first
 
     def at(self, t) -> np.ndarray:
         """(3,) for a scalar stamp, (N, 3) for (N,) stamps. Raises LookupError when empty."""
@@ -130,7 +153,7 @@ class PoseHistory:
             raise LookupError("no odometry yet")
         if np.ndim(t) == 0:
             return np.array(self._at_scalar(float(t)))
-        a = np.asarray(self._buf)
+        a = np.array([self._fresh(e)[:6] for e in self._buf])
         ts = np.asarray(t, dtype=np.float64)
         tq = np.atleast_1d(ts)
         out = np.stack([np.interp(tq, a[:, 0], a[:, k]) for k in (1, 2, 3)], axis=-1)
@@ -151,7 +174,7 @@ class PoseHistory:
         """`at` for one stamp in plain floats, with np.interp's arithmetic: the core asks three times a cycle,
         mostly for the newest sample, and converting the buffer to an array costs more than the answer."""
         buf = self._buf
-        t_last, x, y, th, v, w = buf[-1]
+        t_last, x, y, th, v, w, _ = self._fresh(buf[-1])
         if t > t_last:
             dt = min(t - t_last, self.max_extrapolation)
             thq = th + w * dt
@@ -161,11 +184,12 @@ class PoseHistory:
         if t == t_last:
             return x, y, th
         if t <= buf[0][0]:
-            return buf[0][1], buf[0][2], buf[0][3]
+            first = self._fresh(buf[0])
+            return first[1], first[2], first[3]
         j = len(buf) - 2
         while buf[j][0] > t:  # newest first: queries are mostly recent
             j -= 1
-        lo, hi = buf[j], buf[j + 1]
+        lo, hi = self._fresh(buf[j]), self._fresh(buf[j + 1])
         if lo[0] == t:
             return lo[1], lo[2], lo[3]
         span = hi[0] - lo[0]

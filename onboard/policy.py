@@ -35,6 +35,17 @@ def action_to_command(action: np.ndarray, spec: ObservationSpec) -> np.ndarray:
     return np.clip(out, low, high)
 
 
+def _range(low: float, high: float) -> tuple[float, float, float, float]:
+    low, high = float(low), float(high)
+    return low, high, 0.5 * (low + high), 0.5 * (high - low)
+
+
+def _to_range(a: float, rng: tuple[float, float, float, float]) -> float:
+    """`action_to_command` for one float: min/max propagate NaN as np.clip does."""
+    low, high, mid, half = rng
+    return min(max(mid + min(max(a, -1.0), 1.0) * half, low), high)
+
+
 class OnnxPolicy:
     def __init__(self, path: str | Path, spec: ObservationSpec) -> None:
         opts = ort.SessionOptions()
@@ -68,6 +79,10 @@ class OnnxPolicy:
             raise PolicySpecError(f"{self.path}: inputs {sorted(names)}, expected {sorted(INPUT_NAMES)}")
         if OUTPUT_NAME not in {o.name for o in self.session.get_outputs()}:
             raise PolicySpecError(f"{self.path}: no output named '{OUTPUT_NAME}'")
+        self._outputs = [OUTPUT_NAME]
+        # (low, high, mid, half) per command, as action_to_command computes them
+        self._v_range = _range(spec.v_min, spec.v_max)
+        self._w_range = _range(spec.w_min, spec.w_max)
 
     def raw(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """Batched observation (leading B) -> (B, 2) network output in [-1, 1]."""
@@ -75,10 +90,14 @@ class OnnxPolicy:
         return self.session.run([OUTPUT_NAME], feeds)[0]
 
     def act(self, obs: dict[str, np.ndarray]) -> tuple[float, float]:
-        """One unbatched observation from `build_observation` -> (v, w) in the spec's action ranges."""
-        batched = {k: v[None] for k, v in obs.items()}
-        v, w = action_to_command(self.raw(batched)[0], self.spec)
-        return float(v), float(w)
+        """One unbatched observation from `build_observation` -> (v, w) in the spec's action ranges.
+
+        `raw` and `action_to_command` for a batch of one, in plain floats: the same numbers (the float32
+        output widens exactly, and the clip and the affine map are the same float64 operations), without the
+        per-call array set-up that cost more than the mapping itself."""
+        feeds = {k: np.ascontiguousarray(obs[k], dtype=np.float32)[None] for k in INPUT_NAMES}
+        a_v, a_w = self.session.run(self._outputs, feeds)[0][0].tolist()
+        return _to_range(a_v, self._v_range), _to_range(a_w, self._w_range)
 
     def act_many(self, observations: list[dict[str, np.ndarray]]) -> list[tuple[float, float]]:
         """`act` for several robots' observations in one run of the network (a batch of B costs far less

@@ -119,7 +119,8 @@ def near_speed_cap(points: np.ndarray, speeds: np.ndarray | None, cfg: SafetyCon
     ahead = (points[:, 0] > -cfg.robot_radius) & (closing > 0.0)
     if not ahead.any():
         return math.inf, math.inf
-    gaps = np.sqrt(np.einsum("ij,ij->i", points[ahead], points[ahead])) - cfg.robot_radius
+    near = points[ahead]
+    gaps = np.sqrt(np.einsum("ij,ij->i", near, near)) - cfg.robot_radius
     caps = stoppable_speed(gaps - cfg.near_margin, cfg.reaction_time, cfg.a_max, closing[ahead])
     k = int(np.argmin(caps))
     return float(caps[k]), float(gaps[k])
@@ -166,8 +167,9 @@ def path_distance(points: np.ndarray, v: float, w: float, half_width: float) -> 
         r = va / wa
         dy = y - r
         on = np.abs(np.hypot(x, dy) - abs(r)) <= half_width
-        s = abs(r) * np.mod(np.arctan2(x[on], -dy[on] if r > 0 else dy[on]), 2.0 * np.pi)
-        s = np.minimum(s, np.where(_touching(x[on], y[on], half_width), x[on], np.inf))
+        xo, dyo = x[on], dy[on]
+        s = abs(r) * np.mod(np.arctan2(xo, -dyo if r > 0 else dyo), 2.0 * np.pi)
+        s = np.minimum(s, np.where(_touching(xo, y[on], half_width), xo, np.inf))
     return float(s.min()) if s.size else math.inf
 
 
@@ -261,6 +263,7 @@ class SafetyGovernor:
         d_stop = stopping_distance(vc, c.reaction_time, c.a_max) + c.stop_margin
         # obstacle distance is measured from the robot's front, along the path
         s_obst = path_distance(pts, vc, wc, half) - c.robot_radius if vc != 0.0 else math.inf
+        checked = (vc, wc, s_obst)  # the final check below reuses it when the command is unchanged
         if vc > 0.0 and s_obst <= d_stop + c.slowdown_distance:
             vc *= c.slowdown_ratio
             action, reason = SafetyAction.SLOWDOWN, f"obstacle:{s_obst:.2f}m"
@@ -281,7 +284,8 @@ class SafetyGovernor:
         va = min(max(va, c.v_min), c.v_max)
         wa = min(max(wa, -c.w_max), c.w_max)
         if va != 0.0:
-            s_now = path_distance(pts, va, wa, half) - c.robot_radius
+            same = checked[:2] == (va, wa) and checked[0] != 0.0
+            s_now = checked[2] if same else path_distance(pts, va, wa, half) - c.robot_radius
             d_now = stopping_distance(va, c.reaction_time, c.a_max) + c.stop_margin
             if s_now <= d_now:
                 return self._out(0.0, wa, SafetyAction.STOP, f"obstacle:{s_now:.2f}m", now)

@@ -21,6 +21,16 @@ wheels get wrong. A match is used only when enough pairs fit (`min_pairs`, `max_
 small (`max_rotation`): a bad match leaves the odometry as it was. The keyframe is the last scan, corrected,
 that lay `keyframe_distance` or `keyframe_angle` from the one before; every keyframe change hands on its
 match's error, so they are kept far apart (0.3 m and 15 degrees left a median 11 degrees in the crowd).
+
+Two Gauss-Newton iterations per scan (`iterations`), up to four for a scan that becomes the keyframe
+(`keyframe_iterations`). Between keyframes, what one match leaves (a median 1e-4 rad after two iterations)
+the next takes up, as it starts from the corrected heading; a keyframe's error is handed on to every match
+against it. In the fast fleet (crowd 20 seeds, corridor and circle 10 each), the robots' mean heading error
+was 4.1, 2.4 and 3.8 degrees, against 4.2, 2.5 and 4.1 with four iterations on every scan, for half the
+matching time; the following score the same but for one crowd episode (79 %, heading error 3.2 degrees).
+With wheel radii 2 % apart (corridor, 10 seeds), 0.24 against 0.19 degrees (two iterations on keyframes
+too: 0.26, and 0.51 degrees where tests/sim_hil allows 0.5). One iteration leaves too much of a large
+error (2.5 degrees in a room) unmatched.
 """
 
 from __future__ import annotations
@@ -41,7 +51,14 @@ _EYE3.flags.writeable = False
 @dataclass(frozen=True, slots=True)
 class ScanMatchConfig:
     enabled: bool = param(True, "correct the odometry's heading by matching scans")
-    iterations: int = param(4, "ICP iterations per scan, at most", lo=1, hi=100)
+    iterations: int = param(
+        2, "ICP iterations per scan, at most (what one scan's match leaves, the next one's takes up)", lo=1,
+        hi=100,
+    )
+    keyframe_iterations: int = param(
+        4, "ICP iterations, at most, for a scan that becomes the keyframe (its match's error is handed on to "
+        "every match against it)", lo=1, hi=100,
+    )
     tolerance: float = param(
         1e-4, "iterations stop once a step turns less than this (rad) and shifts less (m)", lo=0.0, hi=0.1
     )
@@ -102,9 +119,12 @@ class ScanMatcher:
             return None
         robot = np.asarray(robot, dtype=np.float64)
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        pts = pts[np.isfinite(pts).all(axis=1)]
-        near = np.hypot(pts[:, 0] - robot[0], pts[:, 1] - robot[1]) <= c.max_range
-        local = pts[near] - robot[:2]  # about the robot: the rotation applied is the fitted one
+        if not np.isfinite(pts).all():
+            pts = pts[np.isfinite(pts).all(axis=1)]
+        local = pts - robot[:2]  # about the robot: the rotation applied is the fitted one
+        near = np.hypot(local[:, 0], local[:, 1]) <= c.max_range
+        if not near.all():
+            local = local[near]
         if self._tree is None:
             self._keyframe(local, robot)
             return None
@@ -121,11 +141,12 @@ class ScanMatcher:
             self._keyframe(Pose2D(0.0, 0.0, match.rotation).apply(local), turned)
         return match
 
-    def _moved(self, robot: np.ndarray) -> bool:
+    def _moved(self, robot: np.ndarray, turn: float = 0.0) -> bool:
+        """Whether `robot`, its heading turned by `turn`, lies far enough from the keyframe for a new one."""
         k = self._key_pose
         return (
             math.hypot(robot[0] - k[0], robot[1] - k[1]) >= self.cfg.keyframe_distance
-            or abs(math.remainder(robot[2] - k[2], 2.0 * math.pi)) >= self.cfg.keyframe_angle
+            or abs(math.remainder(robot[2] + turn - k[2], 2.0 * math.pi)) >= self.cfg.keyframe_angle
         )
 
     def _keyframe(self, local: np.ndarray, robot: np.ndarray) -> None:
@@ -149,20 +170,31 @@ class ScanMatcher:
         c = self.cfg
         if len(local) < c.min_pairs:
             return None
-        data, normals = self._tree.data, self._normals
+        tree, normals = self._tree, self._normals
+        data = tree.data
         lx, ly = local[:, 0], local[:, 1]
-        angle, shift = 0.0, np.zeros(2)
+        rx, ry = robot[0], robot[1]
+        angle, sx, sy = 0.0, 0.0, 0.0
         residual = np.zeros(0)
+        # the scan turned about the robot, and moved into the odom frame, written in place each iteration:
+        # Pose2D(0, 0, angle).apply(local) + robot + shift, the same numbers without the temporaries
         turned = np.empty_like(local)
-        for _ in range(c.iterations):
-            # Pose2D(0, 0, angle).apply(local), inline: the same numbers without its per-call set-up
+        moved = np.empty_like(local)
+        tx, ty, mx, my = turned[:, 0], turned[:, 1], moved[:, 0], moved[:, 1]
+        for it in range(max(c.iterations, c.keyframe_iterations)):
+            if it == c.iterations and not self._moved(robot, angle):
+                break  # the further iterations are for a scan that becomes the keyframe
             ca, sa = math.cos(angle), math.sin(angle)
-            turned[:, 0] = ca * lx - sa * ly
-            turned[:, 1] = sa * lx + ca * ly
-            moved = turned + robot[:2] + shift
-            d, j = self._tree.query(moved, distance_upper_bound=c.max_pair_distance)
-            ok = d < math.inf
-            pick = np.flatnonzero(ok)
+            np.multiply(lx, ca, out=tx)
+            tx -= sa * ly
+            np.multiply(lx, sa, out=ty)
+            ty += ca * ly
+            np.add(tx, rx, out=mx)
+            mx += sx
+            np.add(ty, ry, out=my)
+            my += sy
+            d, j = tree.query(moved, distance_upper_bound=c.max_pair_distance)
+            pick = np.flatnonzero(d < math.inf)
             if len(pick) < c.min_pairs:
                 return None
             j = j[pick]
@@ -176,11 +208,12 @@ class ScanMatcher:
             jac = np.empty((len(fit), 3))
             jac[:, 0] = n[:, 1] * arm[:, 0] - n[:, 0] * arm[:, 1]
             jac[:, 1:] = n
-            step = np.linalg.solve(jac.T @ jac + c.damping * len(r) * _EYE3, -jac.T @ r)
-            angle += float(step[0])
-            shift = shift + step[1:]
+            s0, s1, s2 = np.linalg.solve(jac.T @ jac + c.damping * len(r) * _EYE3, -jac.T @ r).tolist()
+            angle += s0
+            sx += s1
+            sy += s2
             residual = r
-            if abs(step[0]) < c.tolerance and abs(step[1]) + abs(step[2]) < c.tolerance:
+            if abs(s0) < c.tolerance and abs(s1) + abs(s2) < c.tolerance:
                 break
         rms = float(np.sqrt(np.mean(residual**2)))
         good = math.isfinite(angle) and len(residual) >= c.min_pairs and rms <= c.max_rms  # False on NaN

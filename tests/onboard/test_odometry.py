@@ -81,3 +81,47 @@ def test_pose_history_extrapolates_a_short_way_with_the_last_velocity():
     h.add(Odometry(1.0, Pose2D(1.0, 0.0, 0.0), 1.0, 0.0))
     assert h.at(1.1)[0] == pytest.approx(1.1)
     assert h.at(5.0)[0] == pytest.approx(1.2)  # capped
+
+
+def _turned(pose, center, angle):
+    c, s = math.cos(angle), math.sin(angle)
+    px, py = pose[0] - center[0], pose[1] - center[1]
+    return np.array([center[0] + c * px - s * py, center[1] + s * px + c * py, pose[2] + angle])
+
+
+def test_heading_corrections_turn_every_remembered_pose_whichever_are_read_between():
+    h = PoseHistory(capacity=8)
+    truth = {}
+    rng = np.random.default_rng(3)
+    for k in range(20):
+        pose = np.array([0.1 * k, 0.05 * k, 0.02 * k])
+        h.add(Odometry(float(k), Pose2D(*pose), 0.1, 0.02))
+        truth[k] = pose
+        truth = {t: p for t, p in truth.items() if t > k - 8}  # the history keeps the last 8
+        center, angle = rng.normal(size=2), float(rng.normal(0.0, 0.02))
+        h.turn(center, angle)
+        truth = {t: _turned(p, center, angle) for t, p in truth.items()}
+        if k % 3 == 0:  # read a pose now and then: corrections are applied whenever a pose is read
+            np.testing.assert_allclose(h.at(float(k)), truth[k], atol=1e-12)
+    for t, pose in truth.items():
+        np.testing.assert_allclose(h.at(float(t)), pose, atol=1e-12)
+    stamps = np.array(sorted(truth), dtype=float)
+    np.testing.assert_allclose(h.at(stamps), [truth[t] for t in sorted(truth)], atol=1e-12)
+
+
+def test_corrections_while_the_wheels_are_silent_all_reach_the_pose():
+    h = PoseHistory(capacity=4)
+    h.add(Odometry(0.0, Pose2D(1.0, 0.0, 0.0), 0.0, 0.0))
+    h.add(Odometry(1.0, Pose2D(2.0, 0.0, 0.0), 0.0, 0.0))
+    for _ in range(1000):  # scans keep correcting the heading; no odometry arrives
+        h.turn(np.zeros(2), 0.001)
+    np.testing.assert_allclose(h.at(0.0), [math.cos(1.0), math.sin(1.0), 1.0], atol=1e-9)
+    np.testing.assert_allclose(h.at(1.0), [2 * math.cos(1.0), 2 * math.sin(1.0), 1.0], atol=1e-9)
+
+
+def test_odometry_turns_about_the_given_point():
+    odo = DiffDriveOdometry(CFG)
+    odo.update(WheelState(0.0, 0.0, 0.0, 0.0, 0.0))
+    odo.pose = Pose2D(2.0, 1.0, 0.5)
+    odo.turn(np.array([1.0, 1.0]), math.pi / 2)
+    assert (odo.pose.x, odo.pose.y, odo.pose.theta) == pytest.approx((1.0, 2.0, 0.5 + math.pi / 2))

@@ -108,3 +108,15 @@ def test_observation_is_normalised_to_unit_interval():
     centre = build_observation(spec, np.zeros((3, 40, 40)), np.zeros((8, 2)), np.array([0.35, 0.0]))
     np.testing.assert_allclose(centre["goals"], 0.5)
     np.testing.assert_allclose(centre["velocity"], 0.5)
+
+
+def test_acting_on_one_observation_maps_the_network_output_exactly(actor_onnx):
+    spec = ObservationSpec()
+    policy = OnnxPolicy(actor_onnx, spec)
+    rng = np.random.default_rng(2)
+    for _ in range(10):
+        obs = build_observation(
+            spec, rng.random((3, 40, 40)) > 0.9, rng.normal(0, 3, (8, 2)), rng.uniform([0, -1.5], [0.7, 1.5])
+        )
+        expected = action_to_command(policy.raw({k: v[None] for k, v in obs.items()})[0], spec)
+        assert policy.act(obs) == (float(expected[0]), float(expected[1]))

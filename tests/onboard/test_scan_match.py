@@ -86,3 +86,27 @@ def test_returns_that_are_not_numbers_are_left_out_of_the_match():
     match = m.correct(points, believed)
     assert match is not None and math.isfinite(match.rotation)
     assert math.degrees(match.rotation) == pytest.approx(-1.0, abs=0.05)
+
+
+def test_what_one_match_leaves_of_a_large_heading_error_the_next_scans_take_up():
+    # the odometry is turned by every accepted match, so the next scan starts from the corrected heading
+    m = ScanMatcher(ScanMatchConfig(iterations=1))
+    m.correct(scan_of(ROOM, (0.0, 0.0, 0.0)), np.zeros(3))
+    error = math.radians(2.0)
+    for x in (0.3, 0.35, 0.4, 0.45):
+        points, believed = seen_with_heading_error(ROOM, (x, 0.0, 0.0), error)
+        match = m.correct(points, believed)
+        assert match is not None
+        error += match.rotation
+    assert abs(math.degrees(error)) < 0.01
+
+
+def test_a_scan_that_becomes_the_keyframe_is_matched_with_the_keyframe_iterations():
+    # its match's error is handed on to every later match, so it gets the longer fit
+    few = ScanMatchConfig(iterations=1, keyframe_iterations=4)
+    for x, like in ((0.5, ScanMatchConfig(iterations=1)), (2.2, ScanMatchConfig(iterations=4))):
+        fast, ref = ScanMatcher(few), ScanMatcher(like)
+        for m in (fast, ref):
+            m.correct(scan_of(ROOM, (0.0, 0.0, 0.0)), np.zeros(3))
+        points, believed = seen_with_heading_error(ROOM, (x, 0.0, 0.0), math.radians(1.5))
+        assert fast.correct(points, believed).rotation == ref.correct(points, believed).rotation
