@@ -108,7 +108,8 @@ def plans(draw):
 @st.composite
 def scans(draw):
     n = draw(st.integers(0, 5))
-    ranges = np.array(draw(st.lists(st.floats(0.0, 9.999999680285692e+37, width=32), min_size=n, max_size=n)), np.float32)
+    big = float(np.float32(1e37))  # bounds of a width-32 strategy must be float32 values
+    ranges = np.array(draw(st.lists(st.floats(0.0, big, width=32), min_size=n, max_size=n)), np.float32)
     return LaserScan(draw(value), draw(value), draw(value), 0.05, abs(draw(value)) + 0.1, ranges)
 
 
