@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench bench-compare soak clean
+.PHONY: demo test test-long test-all lint bench bench-compare soak clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -28,7 +28,16 @@ SOAK_ARGS ?= --scenario crowd --robots 3 --duration 1800 --soak-warmup 300 --red
 soak: $(STAMP)
 	$(BIN)/follow-sim run $(SOAK_ARGS)
 
+# `make test`: everything but the tests marked long (about 5 min here); `make test-long` those (about 2 min);
+# `make test-all` both in one run. CI (.ci/run) runs test, then test-long.
 test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest -q -m "not long"
+
+test-long: $(STAMP)
+	$(BIN)/python -m pytest -q -m long
+
+test-all: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 

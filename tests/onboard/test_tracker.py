@@ -190,7 +190,7 @@ def test_track_rmse_while_visible(sim, name):
     assert rmse <= 0.10
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_reacquires_after_occlusion_and_keeps_identity_in_95_percent_of_50_episodes(sim):
     results, occlusions, occluded = [], [], []
     for seed in range(50):

@@ -12,7 +12,7 @@ import pytest
 
 MIN_FOLLOWING_SCORE = 80.0  # percent, issue 8
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_three_robots_follow_through_the_crowd(tmp_path):
     """8 of 8 runs at 6899513 (following 97.3-100 %, no collision, 152-154 plans to each robot); it was an
     expected failure from 2026-12-14, when 1 run in 4 had a robot drive into a pedestrian."""

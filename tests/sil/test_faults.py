@@ -175,7 +175,7 @@ def test_target_occluded_the_fleet_searches_around_its_estimate_and_reacquires(t
     assert result["clean_exit"], result["processes"]
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_odometry_drift_degrades_following_gracefully(tmp_path):
     """r0's true wheel radius is 10 % larger than its config says; r1's carries only the world's own small
     per-wheel error. r0's odometry under-reads every metre and every turn by 1/1.1, so its pose, and the
