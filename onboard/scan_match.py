@@ -1,36 +1,19 @@
 """Heading correction from the lidar: each scan is matched to a keyframe scan, and the odometry's heading is
-turned by what the match finds.
-
-Wheel odometry drifts in heading: a 0.5 % difference between the two wheel radii turns the estimate by
-1.3 degrees per metre driven (track 0.3 m), and its position error then grows with the distance. In the fast
-fleet (wheel radius error 0.5 %, slip 2 % per step), the robots' heading error after 60 s of `crowd` had a
-median of 41 degrees and their position error 1.9 m; after 30 s of `corridor`, a fifth of the coordinator's
-formation goals, as the robots drove to them, lay in or against walls (1.3 % without drift).
+turned by what the match finds (wheel odometry drifts in heading; decision record 0004).
 
 The match is point-to-line ICP (Censi 2008's metric; nearest neighbours from scipy's cKDTree, each keyframe
 point's line through its neighbours in beam order, damped Gauss-Newton on rotation and shift), trimmed: only
 the `keep` fraction of the best-fitting pairs counts, and none farther apart than `max_pair_distance`, so
-that pedestrians who moved between the two scans do not pull on it. Point-to-point ICP was tried first: a
-return on a wall 8 m away lies up to 7 cm from the nearest keyframe return on the same wall (beams 1 degree
-apart), its residuals could not tell a good match from a bad one, and in the crowd it left a median 11
-degrees of heading error.
+pedestrians who moved between the two scans do not pull on it.
 
-Only the rotation is applied, about the robot: along a corridor the translation is not observable (every
-shift along the walls fits), while the walls' directions always fix the heading, and heading is what the
-wheels get wrong. A match is used only when enough pairs fit (`min_pairs`, `max_rms`) and its rotation is
-small (`max_rotation`): a bad match leaves the odometry as it was. The keyframe is the last scan, corrected,
-that lay `keyframe_distance` or `keyframe_angle` from the one before; every keyframe change hands on its
-match's error, so they are kept far apart (0.3 m and 15 degrees left a median 11 degrees in the crowd).
+Only the rotation is applied, about the robot: along a corridor the translation is not observable, while the
+walls' directions always fix the heading. A match is used only when enough pairs fit (`min_pairs`,
+`max_rms`) and its rotation is small (`max_rotation`); a bad match leaves the odometry as it was. The
+keyframe is the last corrected scan that lay `keyframe_distance` or `keyframe_angle` from the one before.
 
-Two Gauss-Newton iterations per scan (`iterations`), up to four for a scan that becomes the keyframe
-(`keyframe_iterations`). Between keyframes, what one match leaves (a median 1e-4 rad after two iterations)
-the next takes up, as it starts from the corrected heading; a keyframe's error is handed on to every match
-against it. In the fast fleet (crowd 20 seeds, corridor and circle 10 each), the robots' mean heading error
-was 4.1, 2.4 and 3.8 degrees, against 4.2, 2.5 and 4.1 with four iterations on every scan, for half the
-matching time; the following score the same but for one crowd episode (79 %, heading error 3.2 degrees).
-With wheel radii 2 % apart (corridor, 10 seeds), 0.24 against 0.19 degrees (two iterations on keyframes
-too: 0.26, and 0.51 degrees where tests/sim_hil allows 0.5). One iteration leaves too much of a large
-error (2.5 degrees in a room) unmatched.
+`iterations` Gauss-Newton steps per scan, `keyframe_iterations` for a scan that becomes the keyframe: what
+one match leaves the next takes up, but a keyframe's error is handed on to every match against it (decision
+record 0005 has the measurements).
 """
 
 from __future__ import annotations
