@@ -542,6 +542,26 @@ def batch_static_distance(xy: np.ndarray, segments: np.ndarray, pillars: np.ndar
 # episode stays the same to the last bit; numba only saves the temporaries and the passes over them.
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _segment_distance(px, py, ax, ay, bx, by, eps):
+    """Distance from (px, py) to the segment a-b, in the numpy references' order of operations (`eps` is
+    their guard against a zero-length segment: 1e-12 in batch_static_distance, 1e-18 in StaticMap)."""
+    dx, dy = bx - ax, by - ay
+    rx, ry = px - ax, py - ay
+    t = ((0.0 + rx * dx) + ry * dy) / max((0.0 + dx * dx) + dy * dy, eps)
+    t = t if t > 0.0 else 0.0
+    t = t if t < 1.0 else 1.0
+    cx, cy = rx - t * dx, ry - t * dy
+    return math.sqrt((0.0 + cx * cx) + cy * cy)
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _circle_distance(px, py, cx, cy, r):
+    rx, ry = px - cx, py - cy
+    d = math.sqrt((0.0 + rx * rx) + ry * ry) - r
+    return d if d > 0.0 else 0.0
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _static_distance_kernel(xy, segments, pillars, out):
     n_worlds, n_points, n_segs, n_pils = xy.shape[0], xy.shape[1], segments.shape[1], pillars.shape[1]
@@ -549,26 +569,15 @@ def _static_distance_kernel(xy, segments, pillars, out):
         for i in range(n_points):
             px, py = xy[b, i, 0], xy[b, i, 1]
             best = np.inf
-            if n_segs:
-                for j in range(n_segs):
-                    ax, ay = segments[b, j, 0], segments[b, j, 1]
-                    dx, dy = segments[b, j, 2] - ax, segments[b, j, 3] - ay
-                    rx, ry = px - ax, py - ay
-                    t = ((0.0 + rx * dx) + ry * dy) / max((0.0 + dx * dx) + dy * dy, 1e-12)
-                    t = t if t > 0.0 else 0.0
-                    t = t if t < 1.0 else 1.0
-                    cx, cy = rx - t * dx, ry - t * dy
-                    d = math.sqrt((0.0 + cx * cx) + cy * cy)
-                    if j == 0 or d < best:
-                        best = d
+            for j in range(n_segs):
+                s = segments[b, j]
+                d = _segment_distance(px, py, s[0], s[1], s[2], s[3], 1e-12)
+                if j == 0 or d < best:
+                    best = d
             for j in range(n_pils):
-                r = pillars[b, j, 2]
-                if r > 0.0:
-                    rx, ry = px - pillars[b, j, 0], py - pillars[b, j, 1]
-                    d = math.sqrt((0.0 + rx * rx) + ry * ry) - r
-                    d = d if d > 0.0 else 0.0
-                    if d < best:
-                        best = d
+                c = pillars[b, j]
+                if c[2] > 0.0:  # radius 0: padding
+                    best = min(best, _circle_distance(px, py, c[0], c[1], c[2]))
             out[b, i] = best
 
 
@@ -576,24 +585,13 @@ def _static_distance_kernel(xy, segments, pillars, out):
 def _point_static_distance(px, py, segments, circles):
     """`StaticMap.distance` of one point (pillars without the radius-0 padding of the batch arrays)."""
     best = np.inf
-    if len(segments):
-        for j in range(len(segments)):
-            ax, ay = segments[j, 0], segments[j, 1]
-            dx, dy = segments[j, 2] - ax, segments[j, 3] - ay
-            rx, ry = px - ax, py - ay
-            t = ((0.0 + rx * dx) + ry * dy) / max((0.0 + dx * dx) + dy * dy, 1e-18)
-            t = t if t > 0.0 else 0.0
-            t = t if t < 1.0 else 1.0
-            cx, cy = rx - t * dx, ry - t * dy
-            d = math.sqrt((0.0 + cx * cx) + cy * cy)
-            if j == 0 or d < best:
-                best = d
-    for j in range(len(circles)):
-        rx, ry = px - circles[j, 0], py - circles[j, 1]
-        d = math.sqrt((0.0 + rx * rx) + ry * ry) - circles[j, 2]
-        d = d if d > 0.0 else 0.0
-        if d < best:
+    for j in range(len(segments)):
+        s = segments[j]
+        d = _segment_distance(px, py, s[0], s[1], s[2], s[3], 1e-18)
+        if j == 0 or d < best:
             best = d
+    for j in range(len(circles)):
+        best = min(best, _circle_distance(px, py, circles[j, 0], circles[j, 1], circles[j, 2]))
     return best
 
 

@@ -1,4 +1,4 @@
-"""A hostile peer on the fleet's plain-TCP network during a 3-robot crowd run (issue 21's acceptance).
+"""A hostile peer on the fleet's plain-TCP network during a 3-robot crowd run.
 
 For 10 s an extra zenoh peer, linked to the coordinator and to every robot, sends junk payloads on every key
 and on wildcards, absurd but finite values, plans stamped an hour ahead and an hour behind, plans of a

@@ -1,4 +1,4 @@
-"""Issue 21, item 8: a fleet that does not come up says which process was not ready and why, and leaves no
+"""A fleet that does not come up says which process was not ready and why, and leaves no
 process behind. In Python a `StartupError` (a RuntimeError) carries the details; `follow-sim run` prints a
 message on stderr, the details as the last stdout line, and exits with 3, without a traceback."""
 
