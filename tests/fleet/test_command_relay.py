@@ -1,7 +1,6 @@
 """The coordinator's command relay: a command seen once is republished once, to other sessions only, so an
 operator linked to the coordinator alone reaches a robot it has no link to; two relays never echo forever."""
 
-import socket
 import threading
 import time
 
@@ -12,16 +11,10 @@ from fleet.operator import CommandSender
 from msgs import keys
 from msgs.messages import CommandKind, FleetCommand
 from msgs.zenoh_session import TypedSubscriber, ZenohSettings, open_session
-from tests.loopback import wait_for
+from tests.loopback import free_endpoint, wait_for
 
 FLEET = "relay"
 QUIET = 0.5  # s: how long nothing more must arrive for "no echo" to hold
-
-
-def free_endpoint() -> str:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 class Inbox:

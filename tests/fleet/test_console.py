@@ -7,7 +7,6 @@ The key-to-wire figure is printed, not asserted: run with -s to see it (the benc
 import fcntl
 import os
 import re
-import socket
 import struct
 import subprocess
 import sys
@@ -25,7 +24,7 @@ from msgs import keys
 from msgs.geometry import Pose2D
 from msgs.messages import CommandKind, FleetCommand, RobotMode, RobotReport
 from msgs.zenoh_session import TypedSubscriber, ZenohSettings, open_session, serve_json
-from tests.loopback import wait_for
+from tests.loopback import free_endpoint, wait_for
 
 FLEET = "console"
 ROOT = Path(__file__).resolve().parents[2]
@@ -34,12 +33,6 @@ ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
 # The console as a user starts it in a terminal: the pty is its controlling terminal, so Ctrl-C is SIGINT.
 IN_TERMINAL = ("import fcntl, os, sys, termios; fcntl.ioctl(0, termios.TIOCSCTTY, 0); "
                "os.execv(sys.executable, [sys.executable, '-m', 'fleet.cli', *sys.argv[1:]])")
-
-
-def free_endpoint() -> str:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 class Inbox:

@@ -38,19 +38,13 @@ from msgs.messages import (
     TargetStatus,
 )
 from msgs.zenoh_session import TypedPublisher, TypedSubscriber, ZenohSettings, declare_alive, open_session
-from tests.loopback import WAIT, wait_for
+from tests.loopback import WAIT, free_endpoint, wait_for
 
 FLEET = "daemon"
 TARGET = (3.0, 0.0)
 HALF_WIDTH = 2.5  # the corridor's walls at y = +-2.5 m
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def free_endpoint() -> str:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 

@@ -3,7 +3,6 @@ from a (slow, silent or absent) coordinator with errors that say what timed out,
 at once and are confirmed from the coordinator's status."""
 
 import json
-import socket
 import subprocess
 import sys
 import threading
@@ -39,16 +38,10 @@ from msgs.zenoh_session import (
     open_session,
     serve_json,
 )
-from tests.loopback import wait_for
+from tests.loopback import free_endpoint, wait_for
 
 FLEET = "ops"
 NOW = 1_700_000_100.0
-
-
-def free_endpoint() -> str:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 def report(robot_id, age, mode=RobotMode.FOLLOW_PLAN, safety_reason="", faults=(), rearms=0, estopped=False,
