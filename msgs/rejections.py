@@ -53,11 +53,6 @@ class Rejections:
         with self._lock:
             return {"by_reason": dict(self._by_reason), "by_key": dict(self._by_key)}
 
-    @property
-    def total(self) -> int:
-        with self._lock:
-            return sum(self._by_reason.values())
-
     def summary(self) -> str:
         """One short line for a shutdown log: the total and the counts per reason."""
         with self._lock:
