@@ -34,6 +34,9 @@ log = logging.getLogger(__name__)
 TWO_PI = 2.0 * math.pi
 CAN_ERR_BUSOFF = 0x40  # linux/can/error.h: error-frame class bit for bus-off
 RX_WAIT_S = 0.05  # the reader's longest wait in one recv: how soon it notices close()
+# Two recv returns further apart than this mean the reader was not running (host starved, lock held): the
+# frames sent meanwhile wait unread, so silence before it resumed is no evidence against the controllers.
+RX_STALL_S = 2 * RX_WAIT_S
 WATCHDOG_ERROR = "WATCHDOG_TIMER_EXPIRED"  # the watchdog's axis error name in both firmware families
 
 
@@ -72,6 +75,8 @@ class OdriveCanMotors:
         self.malformed = 0
         self._armed_at = 0.0
         self._opened_at = 0.0
+        self._listening_since = 0.0  # time.monotonic() the reader last resumed from a stall (RX_STALL_S)
+        self._rx_at = 0.0  # time.monotonic() the reader last returned from recv
         self._polled_at = 0.0  # time.monotonic() of the previous liveness check, for the heartbeat_lost log
         self._next_retry = 0.0
         self._last_stamp = 0.0
@@ -100,7 +105,7 @@ class OdriveCanMotors:
         with self._lock:
             self.bus = bus
             self._rx_error = None
-            self._opened_at = self._polled_at = time.monotonic()
+            self._opened_at = self._polled_at = self._listening_since = self._rx_at = time.monotonic()
             for axis in (self.left, self.right):
                 axis.last_heartbeat = -math.inf
         self._rx_stop = threading.Event()
@@ -149,10 +154,12 @@ class OdriveCanMotors:
                     self.malformed += 1
                 log.debug("motors event=malformed detail=%r", str(exc))
                 continue
-            if msg is None:
-                continue
             with self._lock:
-                if self._handle(msg):
+                now = time.monotonic()
+                if now - self._rx_at > RX_STALL_S:
+                    self._listening_since = now
+                self._rx_at = now
+                if msg is not None and self._handle(msg):
                     self._fresh = True
                     self._estimate.notify_all()
 
@@ -352,11 +359,15 @@ class OdriveCanMotors:
         return False
 
     def _check_liveness(self) -> None:
+        """Heartbeat silence is counted up to the reader's last recv, from when it last resumed listening:
+        a starved reader is not a silent bus. A reader that died is a bus fault of its own."""
         now = time.monotonic()
         # a long gap since the previous check means this process, not the bus, fell behind
         poll_gap, self._polled_at = now - self._polled_at, now
+        if self._rx_thread is not None and not self._rx_thread.is_alive() and self._rx_error is None:
+            self._fault("bus: reader stopped")
         for axis in (self.left, self.right):
-            since = now - max(axis.last_heartbeat, self._opened_at)
+            since = self._rx_at - max(axis.last_heartbeat, self._opened_at, self._listening_since)
             lost = f"{axis.name}: heartbeat lost"
             if since > self.cfg.heartbeat_timeout and lost not in self.faults:
                 log.warning(

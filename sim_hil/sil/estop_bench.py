@@ -1,4 +1,4 @@
-"""`python -m sim_hil.sil.estop_bench --tries 20`: how fast an operator stops the fleet, measured on the
+"""`follow-sim bench-estop --tries 20`: how fast an operator stops the fleet, measured on the
 emulated motor controllers of a process-level SIL fleet (sim_hil.sil.run), as the operator would do it.
 
     cli      t0, then `follow-fleet estop --connect <coordinator> --fleet sil` started as a user types it
@@ -275,14 +275,3 @@ def run(args: argparse.Namespace) -> int:
     print(json.dumps(result, allow_nan=False))
     ok = all(result[n]["failed"] == 0 and result[n]["n"] > 0 for n in ("cli_estop_s", "console_estop_s"))
     return 0 if ok else 1
-
-
-def main(argv: list[str] | None = None) -> int:
-    """`python -m sim_hil.sil.estop_bench ARGS` is `follow-sim bench-estop ARGS` (its arguments are there)."""
-    from sim_hil.cli import main as follow_sim
-
-    return follow_sim(["bench-estop", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -28,15 +28,15 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from msgs.geometry import Pose2D
 from msgs.messages import FormationPlan, TargetStatus
 
-if TYPE_CHECKING:
-    from sim_hil.sil.run import SilRun
+# A running sim_hil.sil.run.SilRun: that module imports this one, so this one names it only in words.
+SilRun = Any
 
 log = logging.getLogger(__name__)
 

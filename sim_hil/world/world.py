@@ -17,8 +17,7 @@ from sim_hil.world.specs import RobotSpec
 
 # m: the wall `scan_ranges_target_behind_wall` puts between each lidar and the target: wider than any body the
 # tracker takes for the target (tracker.max_width, 0.8 m), and no wider, for a wider wall hides more of the
-# people around the target (1.6 m: found within 2 s in 73 instead of 76 of 80 episodes, docs/faults.md ninth
-# look)
+# people around the target (docs/decisions/0001-occluded-target-behind-a-wall.md)
 WALL_WIDTH = 1.0
 
 if TYPE_CHECKING:

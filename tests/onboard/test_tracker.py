@@ -308,9 +308,9 @@ def test_a_known_pedestrian_out_of_view_does_not_take_the_target_coming_out_on_i
     # goes out of view, then the pedestrian, 0.45 m from the spot. When the track is LOST the target comes
     # out where it stood, 0.31 m from the pedestrian's prediction, inside its gate: the pedestrian's track
     # would take it, and a known object's body is never the target's (the SIL's occlusion: three robots'
-    # out-of-view tracks took the target coming out 0.07-0.16 m from their predictions, docs/faults.md,
-    # tenth look). On the target's spot and nearer the target's prediction than its own, the body gets a
-    # track of its own instead
+    # out-of-view tracks took the target coming out 0.07-0.16 m from their predictions,
+    # docs/decisions/0002-lost-track-own-spot.md). On the target's spot and nearer the target's prediction
+    # than its own, the body gets a track of its own instead
     trk = TargetTracker(CFG)
     trk.designate(np.array([3.0, 0.0]))
     for k in range(10):

@@ -1,4 +1,4 @@
-"""Issue 8's acceptance: `follow-sim run --scenario crowd --robots 3 --duration 30` as a subprocess. Every
+"""The SIL fleet: `follow-sim run --scenario crowd --robots 3 --duration 30` as a subprocess. Every
 process starts and stops cleanly, the plan reaches all robots, no robot collides, and the team's following
 score is at least 80 %. The metrics are the JSON on the command's last stdout line."""
 
@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-MIN_FOLLOWING_SCORE = 80.0  # percent, issue 8
+MIN_FOLLOWING_SCORE = 80.0  # percent: the SIL fleet's bar
 
 @pytest.mark.long
 def test_three_robots_follow_through_the_crowd(tmp_path):

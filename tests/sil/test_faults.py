@@ -1,4 +1,4 @@
-"""Issue 9's faults in the process-level SIL: each one injected into a running fleet (real processes,
+"""docs/faults.md's faults in the process-level SIL: each one injected into a running fleet (real processes,
 emulated devices), judged by what the emulated bus and the fleet's own messages show. Each test prints its
 figures (run with -s); docs/faults.md lists them.
 
@@ -18,13 +18,13 @@ from sim_hil.sil.faults import parse_fault
 from sim_hil.sil.run import SilConfig, SilRun
 
 SCAN_PERIOD = 0.1  # s: the LD06 at 10 Hz
-LIDAR_STOP_BOUND = 3 * SCAN_PERIOD  # issue 9: wheels at zero within 3 scan periods
-FALLBACK_BOUND = 0.5  # s after the plan goes stale, issue 9
+LIDAR_STOP_BOUND = 3 * SCAN_PERIOD  # wheels at zero within 3 scan periods of a lidar fault
+FALLBACK_BOUND = 0.5  # s after the plan goes stale, the robot on its local fallback
 LEASE = 2.0  # s: the coordinator's robot_lease
 PLAN_TIMEOUT = 1.0  # s: the robots' goal.plan_timeout
-MIN_TEAM_SCORE = 80.0  # percent, issue 8's bar for the fleet's following score
+MIN_TEAM_SCORE = 80.0  # percent: the bar for the SIL fleet's following score (tests/sil/test_crowd_run.py)
 UNTIL_DEADLINE = 20.0  # s: how long a run may go on waiting for the event it is judged by
-OCCLUSION = 5.0  # s: issue 9, the target behind a wall
+OCCLUSION = 5.0  # s: the target behind a wall
 # Re-acquiring takes one scan (0.1 s) to see the target near the search plan's estimate, the robot's report
 # (10 Hz) and the coordinator's next plan (5 Hz): 0.4 s; 2 s leaves a loaded CI machine's late cycles and a
 # robot a few cycles to turn its lidar's view back onto the target.
@@ -48,7 +48,8 @@ def run_with_faults(tmp_path, robots: int, duration: float, faults: list[str], u
         while until is not None and not until(sil) and time.monotonic() < deadline:
             sil.run_for(0.5)
         result = sil.finish()
-    print("\n" + json.dumps({"faults": result["faults"], "processes": result["processes"]}, indent=1))
+    shown = ("faults", "processes", "motor_faults", "rearms", "harness_stalls")
+    print("\n" + json.dumps({k: result.get(k) for k in shown}, indent=1))
     return result
 
 
@@ -140,9 +141,9 @@ def test_zenoh_link_cut_robot_declared_lost_within_the_lease_and_rejoins(tmp_pat
 
 @pytest.mark.slow
 def test_target_occluded_the_fleet_searches_around_its_estimate_and_reacquires(tmp_path):
-    """The plan's robot positions keep a coasting track off the formation's robots (docs/faults.md, sixth
-    look); once a robot's track is LOST, tracks out of view leave the body on its spot to a new track (tenth
-    look: 100 of 100 runs passed, re-acquired 0.41-0.80 s after the hide; 114 of 120 before it)."""
+    """The plan's robot positions keep a coasting track off the formation's robots; once a robot's track is
+    LOST, tracks out of view leave the body on its spot to a new track
+    (docs/decisions/0002-lost-track-own-spot.md)."""
     def reacquired(sil) -> bool:
         """The first TRACKING plan after the occlusion came a second ago: the track has settled on the body
         it took (the end error is judged then, against the truth at the last plan's stamp)."""
@@ -190,6 +191,6 @@ def test_odometry_drift_degrades_following_gracefully(tmp_path):
     )
     assert odo["r0"]["scale"] == pytest.approx(1 / (1 + bias), abs=0.04), odo
     assert odo["r1"]["scale"] == pytest.approx(1.0, abs=0.04), odo
-    # Graceful: the team still follows (issue 8's bar) while one robot's odometry drifts. The drifting robot
+    # Graceful: the team still follows (MIN_TEAM_SCORE) while one robot's odometry drifts. The drifting robot
     # itself may lose much more: over six runs it scored 25 points below to 5 points above the true one.
     assert result["following_score"] >= MIN_TEAM_SCORE, score

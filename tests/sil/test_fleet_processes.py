@@ -1,5 +1,5 @@
-"""Issue 7's acceptance: two `follow-onboard run` processes on emulated devices and one `follow-fleet run`,
-on zenoh over 127.0.0.1. The plan reaches both robots and they drive towards their goals;
+"""The fleet's processes end to end: two `follow-onboard run` processes on emulated devices and one
+`follow-fleet run`, on zenoh over 127.0.0.1. The plan reaches both robots and they drive towards their goals;
 `follow-fleet status` lists both; `estop` zeroes both robots' wheel commands on the emulated CAN bus
 and holds them at zero until
 `release`; a robot that dies (SIGKILL, as a power loss) leaves the plan within the coordinator's lease.
@@ -21,8 +21,8 @@ from msgs.zenoh_session import TypedPublisher
 from sim_hil.sil.estop_bench import zero_after
 from sim_hil.sil.run import FLEET, SilConfig, SilRun
 
-ESTOP_BOUND = 0.1  # s, issue 7: wheel commands at zero on the bus within 100 ms of the e-stop
-LEASE = 2.0  # s: fleet.toml robot_lease (the coordinator's default), issue 7: 2 s or less
+ESTOP_BOUND = 0.1  # s: wheel commands at zero on the bus within 100 ms of the e-stop
+LEASE = 2.0  # s: fleet.toml robot_lease (the coordinator's default): 2 s or less
 
 
 def wheel_commands(sil: SilRun, i: int, since: float) -> list:

@@ -84,6 +84,41 @@ def test_lost_heartbeat_is_a_fault_within_three_periods_and_idles_the_axes(rig):
     assert rig.motors.set_velocity(1.0, 1.0) is False
 
 
+def test_a_starved_reader_is_not_a_lost_heartbeat(rig):
+    """The reader kept off the bus for 0.6 s (the host busy elsewhere) while the controllers kept sending:
+    their heartbeats wait unread, so the driver must not call them lost once it runs again."""
+    rig.motors.poll(0.2)
+    rig.motors.rearm()
+    rig.drive(1.0, 1.0, 0.3)
+    bus, recv, stalled = rig.motors.bus, rig.motors.bus.recv, []
+
+    def starved_recv(timeout=None):
+        if not stalled:
+            stalled.append(time.monotonic())
+            time.sleep(0.6)
+        return recv(timeout=timeout)
+
+    bus.recv = starved_recv
+    rig.drive(1.0, 1.0, 1.0)  # the control loop runs on through the reader's stall
+    assert stalled
+    assert not rig.motors.faults
+    rig.pair.drop_heartbeats(0, 2.0)  # and a real silence after the stall is still found
+    rig.drive(1.0, 1.0, 0.5)
+    assert rig.motors.faults == ("left: heartbeat lost",)
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
+def test_a_reader_that_died_is_a_bus_fault(rig, monkeypatch):
+    rig.motors.poll(0.2)
+    rig.motors.rearm()
+    rig.drive(1.0, 1.0, 0.2)
+    monkeypatch.setattr(rig.motors, "_handle", lambda msg: 1 / 0)  # a bug in frame handling ends the thread
+    rig.drive(1.0, 1.0, 0.3)
+    assert rig.motors.faults == ("bus: reader stopped",)
+    time.sleep(0.05)
+    assert [rig.pair.axes[i].state for i in (0, 1)] == [IDLE, IDLE]
+
+
 def test_axis_error_latches_until_rearm_and_is_decoded_by_name(rig):
     rig.motors.poll(0.2)
     rig.motors.rearm()
