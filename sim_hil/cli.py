@@ -196,6 +196,25 @@ def add_bench_estop(sub) -> None:
     p.set_defaults(func=_bench_estop)
 
 
+def _report(args: argparse.Namespace) -> int:
+    from sim_hil import report
+
+    return report.main(args.rerun, Path(args.page), Path(args.results))
+
+
+def add_report(sub) -> None:
+    from sim_hil.report import MEASUREMENTS, PAGE, RESULTS
+
+    names = ", ".join(f"{m.name} (~{m.minutes:g} min)" for m in MEASUREMENTS)
+    p = sub.add_parser("report", help="rewrite docs/results.md from the stored measurements (docs/results/), "
+                                      "rerunning the named ones first")
+    p.add_argument("--rerun", nargs="*", default=[], metavar="NAME",
+                   help=f"measure these again first ('all' for every one): {names}")
+    p.add_argument("--page", default=str(PAGE), help="the page to write")
+    p.add_argument("--results", default=str(RESULTS), help="the folder of stored measurements")
+    p.set_defaults(func=_report)
+
+
 def _wheel_bias(text: str) -> tuple[str, float]:
     robot, sep, value = text.partition("=")
     try:
@@ -293,6 +312,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_record_replay(sub)
     add_bench_compare(sub)
     add_bench_estop(sub)
+    add_report(sub)
     return parser
 
 
