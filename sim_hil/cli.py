@@ -62,14 +62,25 @@ def add_demo(sub) -> None:
 
 
 def _eval(args: argparse.Namespace) -> int:
+    from msgs.errors import ConfigError
     from sim_hil import evaluation as ev
 
     model = ev.resolve_model(args.planner, args.model)
     planner = f"ONNX policy {model}" if model else "dynamic-window (classical) planner"
     out = Path(args.out)
     meta = {"episodes": args.episodes, "seed": args.seed, "planner": planner, "plan_rate_hz": args.plan_rate}
-    run = _eval_occlusion if args.table == "occlusion" else _eval_paper
-    files, text, last = run(args, model, out, meta)
+    if (args.table is None) == (not args.scenario):
+        print("follow-sim eval: give --table or --scenario (one or more), not both", file=sys.stderr)
+        return 2
+    if args.scenario:
+        run = _eval_scenes
+    else:
+        run = _eval_occlusion if args.table == "occlusion" else _eval_paper
+    try:
+        files, text, last = run(args, model, out, meta)
+    except ConfigError as exc:  # a bad scene file (ScenarioError names the key) or --methods
+        print(f"follow-sim eval: {exc}", file=sys.stderr)
+        return 2
     written = " ".join(f"{k}={v}" for k, v in files.items())
     logging.getLogger(__name__).info("eval table=%s %s", args.table, written)
     print(text, file=sys.stderr)
@@ -102,6 +113,23 @@ def _eval_paper(args: argparse.Namespace, model: str, out: Path, meta: dict) -> 
     return files, ev.markdown(args.table, result, meta["planner"]), ev.contract_view(result, args.table)
 
 
+def _eval_scenes(args: argparse.Namespace, model: str, out: Path, meta: dict) -> tuple[dict, str, dict]:
+    """Any scenes, any of Table III's methods (sim_hil.scene_eval): (files written, markdown, the JSON)."""
+    from tqdm import tqdm
+
+    from sim_hil import scene_eval as se
+
+    methods = se.parse_methods(args.methods)
+    scenes = se.load_scenes(args.scenario)
+    with tqdm(total=len(scenes) * len(methods) * args.episodes, desc="eval scenes", unit="episode",
+              file=sys.stderr) as bar:
+        result = se.scenes_table(scenes, methods, args.episodes, args.seed, args.duration, model_path=model,
+                                 plan_rate_hz=args.plan_rate, workers=args.workers, out=out,
+                                 progress=bar.update)
+    files = se.write_outputs(result, out, {**meta, "scenes": scenes, "methods": list(methods)})
+    return files, se.markdown(result, meta["planner"]), se.contract_view(result)
+
+
 def _eval_occlusion(args: argparse.Namespace, model: str, out: Path, meta: dict) -> tuple[dict, str, dict]:
     """The occlusion table (sim_hil.occlusion_eval): (files written, markdown, its summary)."""
     from tqdm import tqdm
@@ -117,9 +145,13 @@ def _eval_occlusion(args: argparse.Namespace, model: str, out: Path, meta: dict)
 
 def add_eval(sub) -> None:
     p = sub.add_parser("eval", help="the paper's tables in the fast simulator: JSON, markdown and plots")
-    p.add_argument("--table", choices=("formation", "local", "overall", "occlusion"), required=True,
+    p.add_argument("--table", choices=("formation", "local", "overall", "occlusion"), default=None,
                    help="formation: Table I; local: Table II; overall: Table III; occlusion: the target "
                         "behind a wall from every lidar (sim_hil.occlusion_eval)")
+    p.add_argument("--scenario", action="append", default=[], metavar="FILE_OR_NAME",
+                   help="instead of --table: this scene (a shipped name or a TOML file; repeatable) with "
+                        "--methods, Table III's metrics per scene (sim_hil.scene_eval)")
+    p.add_argument("--methods", default="single,fixed,ours", help="--scenario only: which of Table III's")
     p.add_argument("--episodes", type=int, default=50, help="episodes per cell")
     p.add_argument("--seed", type=int, default=0, help="episode k of every cell runs with seed S + k")
     p.add_argument("--planner", choices=("auto", "policy", "classical"), default="auto",
@@ -128,7 +160,7 @@ def add_eval(sub) -> None:
     p.add_argument("--model", default=None, help="ONNX policy (default: models/shipped/policy.onnx)")
     p.add_argument("--plan-rate", type=float, default=5.0, help="coordinator planning rate, Hz")
     p.add_argument("--duration", type=float, default=None,
-                   help="overall only: episode length, s (default: the crowd scene's)")
+                   help="overall and --scenario: episode length, s (default: the scene's own)")
     p.add_argument("--hide-at", type=float, default=3.0, help="occlusion only: the hide begins, s")
     p.add_argument("--hide", type=float, default=5.0, help="occlusion only: how long the target is hidden, s")
     p.add_argument("--workers", type=int, default=1, help="episodes run in a pool of this many processes")

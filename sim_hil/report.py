@@ -76,6 +76,24 @@ class Measurement:
 
 
 SIM = ("-m", "sim_hil.cli")
+FAULTS = ("faults", "motor_faults", "rearms")
+FAULT_RUNS = (  # as tests/sil/test_faults.py runs them
+    ("lidar", "lidar unplugged, stalled, spewing garbage", "3", "7",
+     ("--fault", "lidar-unplug@3:r0:1.5", "--fault", "lidar-stall@3:r1:1.5",
+      "--fault", "lidar-garbage@3:r2:1.5"), FAULTS),
+    ("motors", "heartbeat loss, bus-off, axis error, release", "3", "9",
+     ("--fault", "can-heartbeat@3:r0:1", "--fault", "can-busoff@3:r1:1", "--fault", "axis-error@3:r2",
+      "--fault", "release@6"), FAULTS),
+    ("coordinator", "the coordinator killed and restarted", "2", "9", ("--fault", "coordinator-kill@2:3"),
+     FAULTS),
+    ("membership", "a robot killed, a robot joining", "3", "9",
+     ("--fault", "robot-kill@2:r2", "--fault", "robot-join@4:r3"), FAULTS),
+    ("link", "a robot's zenoh link cut", "2", "9", ("--fault", "link-cut@2:r1:3"), FAULTS),
+    ("occlusion", "the target behind a wall for 5 s", "3", "10", ("--fault", "target-occlude@3:5"),
+     (*FAULTS, "target_hidden_longest_s")),
+    ("odometry", "r0's wheels 10 % larger than its config says", "2", "25", ("--wheel-bias", "r0=0.10"),
+     ("odometry", "following_score_per_robot")),
+)
 MEASUREMENTS = (
     Measurement("table-formation", "Table I: formation (corridor, circle)",
                 (*SIM, "eval", "--table", "formation", "--episodes", "50", "--seed", "0", "--workers", "2",
@@ -95,11 +113,10 @@ MEASUREMENTS = (
                 figures(("following_score", "avg_obstacle_distance_m", "collisions", "cpu_cores",
                          "command_gap_max_s", "motor_faults", "rearms", "late_steps", "max_lateness_s")),
                 1.5),
-    Measurement("sil-faults", "Faults in the process-level SIL (docs/faults.md)",
-                (*SIM, "run", "--scenario", "crowd", "--robots", "3", "--duration", "14", "--no-record",
-                 "--out", "out/report/faults", "--fault", "lidar-unplug@3:r0:1.5",
-                 "--fault", "can-heartbeat@3:r1:1", "--fault", "target-occlude@7:5"),
-                figures(("faults", "motor_faults", "collisions")), 1),
+    *(Measurement(f"faults-{name}", f"Faults in the process-level SIL: {title} (docs/faults.md)",
+                  (*SIM, "run", "--scenario", "crowd", "--robots", robots, "--duration", duration,
+                   "--no-record", "--out", "out/report/faults", *args), figures(keys), 0.7)
+      for name, title, robots, duration, args, keys in FAULT_RUNS),
     Measurement("bench-onboard", "`follow-onboard bench`: the onboard cycle on the shipped crowd replay",
                 ("-m", "onboard.cli", "bench", "--replay", "shipped", "--iterations", "1000"), figures(),
                 0.5),

@@ -46,7 +46,10 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         data = tomllib.loads(path.read_text())
     except ValueError as exc:  # TOMLDecodeError, non-UTF-8 bytes, integers past the 4300-digit limit
         raise ScenarioError(f"{path}: invalid TOML: {exc}") from exc
-    return parse_scenario(data, default_name=path.stem)
+    try:
+        return parse_scenario(data, default_name=path.stem)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{path}: {exc}") from exc
 
 
 class _Table:
