@@ -19,6 +19,7 @@ than `robot_lease`. A report is valid when it decodes within `limits` (msgs.vali
 own key, is stamped at most `max_clock_skew` s ahead and `robot_lease` s behind the coordinator's clock, and
 is not older than the one kept; anything else is counted in `rejections` by key and reason, and a bad report
 marks its robot `invalid` in the status for a lease. Stamps are UNIX time (robots are NTP-synchronised).
+With `[ros2] enabled` each plan also goes to the ROS 2 face's own thread (ros2face.coordinator).
 
 SIGTERM and SIGINT wake the loop, which stops, withdraws the token and closes the session.
 """
@@ -93,16 +94,19 @@ class Coordinator:
     everything it declared (the session stays open: it belongs to the caller).
 
     `fleet_log` (fleet.recording.FleetLog) receives everything seen and decided, for --record/--foxglove, on
-    the recording's own thread; `record_queue` cycles wait for it at most. `close()` drains it.
+    the recording's own thread, and so does `ros2_log` (fleet.recording.Ros2Log); `record_queue` cycles wait
+    for them at most. `close()` drains them.
     """
 
     def __init__(self, cfg: CoordinatorConfig, session: zenoh.Session, fleet_log: Any = None,
-                 notifier: SystemdNotifier | None = None, record_queue: int = RECORD_QUEUE) -> None:
+                 notifier: SystemdNotifier | None = None, record_queue: int = RECORD_QUEUE,
+                 ros2_log: Any = None) -> None:
         self.cfg = cfg
         self.epoch = secrets.randbits(64)  # plans of this run; a robot tells a restarted coordinator by it
         self.core = FleetCore(cfg.core, self.epoch)
         self.fleet_log = fleet_log
-        self._recording = None if fleet_log is None else RecordQueue(self._write, record_queue)
+        self._logs = [sink for sink in (fleet_log, ros2_log) if sink is not None]
+        self._recording = None if not self._logs else RecordQueue(self._write, record_queue)
         self.notifier = notifier if notifier is not None else SystemdNotifier(None)
         self._watchdog = WatchdogGate(self.notifier.watchdog_interval)
         self._lock = threading.Lock()
@@ -129,6 +133,11 @@ class Coordinator:
         self._relay = CommandRelay(session, fleet)
         self._status = serve_json(session, keys.coordinator_status(fleet), self.status)
         self._token = declare_alive(session, keys.coordinator_alive(fleet))
+        self._ros2 = None
+        if cfg.ros2.enabled:
+            from ros2face.coordinator import CoordinatorFace  # rosbags, with the `fleet` extra
+
+            self._ros2 = CoordinatorFace(session, cfg.ros2)
         log.info("coordinator up fleet=%s mode=%s plan_rate_hz=%.1f robot_lease_s=%.2f epoch=%016x", fleet,
                  self.core.mode, cfg.plan_rate, cfg.robot_lease, self.epoch)
 
@@ -160,7 +169,7 @@ class Coordinator:
             else:
                 refused = None
                 self._reports[report.robot_id] = report
-                if self.fleet_log is not None:
+                if self._recording is not None:
                     self._pending_reports.append(report)
         if refused is not None:
             self.rejections.count(key, refused, f"robot_id={report.robot_id} stamp={report.stamp:.3f}")
@@ -190,7 +199,7 @@ class Coordinator:
         relayed = self._relay.offer(command)  # first: a stop must not wait for the log line
         log.info("fleet command seen kind=%s robot_id=%s x=%.2f y=%.2f relayed=%s", command.kind.name,
                  command.robot_id or "*", command.x, command.y, relayed)
-        if self.fleet_log is not None:
+        if self._recording is not None:
             with self._lock:
                 self._pending_commands.append(command)
 
@@ -200,6 +209,8 @@ class Coordinator:
         status = self._deferred_status()()
         if self._recording is not None:
             status["recording"] = self._recording.counts()
+        if self._ros2 is not None:
+            status["ros2"] = self._ros2.counts()
         return status
 
     def _deferred_status(self) -> Callable[[], dict[str, Any]]:
@@ -257,6 +268,8 @@ class Coordinator:
             self._plan = plan if plan is not None else self._plan
             self._target = self._target_state(plan, now)
         self.cycles += 1
+        if self._ros2 is not None and plan is not None:
+            self._hand_ros2(plan)
         if self._recording is not None:
             snapshot = self.core.last if plan is not None else None
             self._recording.put(_Cycle(now, new_reports, commands, plan, snapshot, self._deferred_status()))
@@ -267,6 +280,13 @@ class Coordinator:
             self.notifier.status(text)
             self._status_text = text
         return plan
+
+    def _hand_ros2(self, plan: FormationPlan) -> None:
+        from ros2face.coordinator import PlanState
+
+        snap, grid = self.core.last, self.core.field.grid
+        self._ros2.hand(PlanState(plan.stamp, snap.target_pose, plan.goals, snap.occupancy, grid.resolution,
+                                  grid.half))
 
     def _log_error(self, what: str) -> None:
         """The traceback the first time and then once per ERROR_LOG_EVERY s (a cycle is 0.1-0.2 s)."""
@@ -294,13 +314,15 @@ class Coordinator:
         return self._target
 
     def _write(self, cycle: _Cycle) -> None:
-        """On the recording's thread: one cycle into the fleet log (the field's geometry is fixed)."""
-        self.fleet_log.reports(cycle.reports, cycle.now)
-        for command in cycle.commands:
-            self.fleet_log.command(command, cycle.now)
-        if cycle.plan is not None:
-            self.fleet_log.plan_from(cycle.plan, cycle.snapshot, self.core.field, cycle.now)
-        self.fleet_log.status(cycle.status(), cycle.now)
+        """On the recording's thread: one cycle into each log (the field's geometry is fixed)."""
+        status = cycle.status()
+        for fleet_log in self._logs:
+            fleet_log.reports(cycle.reports, cycle.now)
+            for command in cycle.commands:
+                fleet_log.command(command, cycle.now)
+            if cycle.plan is not None:
+                fleet_log.plan_from(cycle.plan, cycle.snapshot, self.core.field, cycle.now)
+            fleet_log.status(status, cycle.now)
 
     def _describe(self) -> str:
         plan = self._plan
@@ -320,6 +342,8 @@ class Coordinator:
         self._report_sub.close()
         self._presence.close()
         self._plan_pub.close()
+        if self._ros2 is not None:
+            self._ros2.close()
         if self._recording is not None:
             self._recording.close(RECORD_DRAIN)
 
@@ -330,15 +354,23 @@ def main(cfg: CoordinatorConfig, record: str | Path | None = None, foxglove_port
     Raises ConfigError, before anything starts, without TLS and access control (msgs.transport_security)."""
     require_secure(cfg.zenoh, "follow-fleet run", "coordinator")
     stop = threading.Event()
-    fleet_log = writer = server = None
-    if record is not None or foxglove_port is not None:
+    fleet_log = writer = server = ros2_log = None
+    schemas = cfg.ros2.record
+    foxglove_file = record is not None and schemas != "ros2"
+    if foxglove_file or foxglove_port is not None:
         from fleet.recording import FleetLog  # the `fleet` extra; robots never need it
         from fleet.recording import record as open_record
 
         fleet_log = FleetLog()
-        if record is not None:
+        if foxglove_file:
             writer = open_record(fleet_log, record)
-            log.info("recording path=%s", record)
+            log.info("recording path=%s schemas=foxglove", record)
+    if record is not None and schemas != "foxglove":
+        from fleet.recording import Ros2Log, ros2_path
+
+        path = ros2_path(record) if schemas == "both" else Path(record)
+        ros2_log = Ros2Log(path)
+        log.info("recording path=%s schemas=ros2", path)
         if foxglove_port is not None:
             from fleet.foxglove_live import serve
 
@@ -356,18 +388,21 @@ def main(cfg: CoordinatorConfig, record: str | Path | None = None, foxglove_port
     watch_parent()  # under the SIL: stop if the harness dies without stopping this process
     try:
         with open_session(cfg.zenoh) as session:
-            coordinator = Coordinator(cfg, session, fleet_log, notifier)
+            coordinator = Coordinator(cfg, session, fleet_log, notifier, ros2_log=ros2_log)
             try:
                 coordinator.run(stop)
             finally:
                 coordinator.close()
-        log.info("coordinator stopped cycles=%d errors=%d %s", coordinator.cycles, coordinator.errors,
-                 coordinator.rejections.summary())
+        ros2 = "" if coordinator._ros2 is None else f" ros2={coordinator._ros2.counts()}"
+        log.info("coordinator stopped cycles=%d errors=%d %s%s", coordinator.cycles, coordinator.errors,
+                 coordinator.rejections.summary(), ros2)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
         if writer is not None:
             writer.close()
+        if ros2_log is not None:
+            ros2_log.close()
         if server is not None:
             server.stop()
         notifier.close()

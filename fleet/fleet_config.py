@@ -23,6 +23,7 @@ from msgs.config import from_mapping, param
 from msgs.errors import ConfigError
 from msgs.validate import Limits
 from msgs.zenoh_session import ZenohSettings
+from ros2face.settings import CoordinatorRos2Settings
 
 
 @dataclass(frozen=True, slots=True)
@@ -45,6 +46,8 @@ class CoordinatorConfig:
     limits: Limits = param(Limits(), "what a report or command received may say (msgs.validate)")
     zenoh: ZenohSettings = param(ZenohSettings(), "the coordinator's zenoh session; robots connect to its "
                                                   "listen endpoints")
+    ros2: CoordinatorRos2Settings = param(CoordinatorRos2Settings(), "the optional ROS 2 face and the "
+                                                                     "recording's schemas (docs/ros2.md)")
 
     def __post_init__(self) -> None:
         try:

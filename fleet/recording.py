@@ -17,6 +17,9 @@ MCAP itself (protobuf-encoded Foxglove schemas, zstd chunks, indexed); the `mcap
     /status             JSON                    the status snapshot of fleet.operator, once per cycle
     /commands           JSON                    every FleetCommand seen on sf/<fleet>/cmd
 
+`Ros2Log` writes the same view with ROS 2 schemas (ros2msg + CDR via ros2face.messages, `[ros2] record`) for
+`ros2 bag` and Foxglove's ROS 2 panels; the field's cost has no ROS 2 type (docs/ros2.md lists the topics).
+
 Log times are the coordinator's UNIX time of the cycle; a message's own timestamp is its data's stamp. A
 message is built only for a channel some sink listens to. The coordinator calls this from its recording thread
 (fleet.record_queue), never from the planning thread.
@@ -24,6 +27,7 @@ message is built only for a channel some sink listens to. The coordinator calls 
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Iterable
 from pathlib import Path
@@ -54,6 +58,7 @@ from foxglove.messages import (
     Vector2,
     Vector3,
 )
+from mcap.writer import CompressionType, Writer
 
 from fleet.core import FleetCore, PlanSnapshot
 from fleet.potential_field import PotentialField
@@ -193,3 +198,81 @@ def record(log: FleetLog, path: str | Path, overwrite: bool = False) -> MCAPWrit
     cycle of 3 robots) for 8 % more bytes (26 kB instead of 24 kB a cycle)."""
     return foxglove.open_mcap(Path(path), allow_overwrite=overwrite, context=log.context,
                               writer_options=MCAPWriteOptions(compression_level=1, compression_threads=0))
+
+
+def ros2_path(path: str | Path) -> Path:
+    """Where `ros2.record = "both"` puts the ROS 2 file: run.mcap -> run.ros2.mcap."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.ros2{path.suffix or '.mcap'}")
+
+
+class Ros2Log:
+    """FleetLog's calls, written with ROS 2 schemas into the new MCAP file `path` (never overwritten).
+    Call `close()` to finish the file. Not thread-safe: call it from one thread at a time."""
+
+    def __init__(self, path: str | Path) -> None:
+        from ros2face import messages  # rosbags, with the `fleet` extra
+
+        self._m = messages
+        self._file = Path(path).open("xb")
+        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+        self._writer.start(profile="ros2", library="socialfollow")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._closed = False
+
+    def _write(self, topic: str, msg: object, log_time: float, publish_time: float) -> None:
+        ros_type = msg.__msgtype__
+        channel = self._channels.get(topic)
+        if channel is None:
+            schema = self._schemas.get(ros_type)
+            if schema is None:
+                t = self._m.ros_type(ros_type)
+                schema = self._writer.register_schema(t.name, "ros2msg", t.schema.encode())
+                self._schemas[ros_type] = schema
+            channel = self._writer.register_channel(topic, "cdr", schema)
+            self._channels[topic] = channel
+        self._writer.add_message(channel, _ns(log_time), self._m.cdr(msg), _ns(publish_time))
+
+    def reports(self, reports: Iterable[RobotReport], now: float) -> None:
+        m = self._m
+        transforms = []
+        for r in reports:
+            prefix = f"/robots/{r.robot_id}"
+            self._write(f"{prefix}/scan", m.point_cloud(r.stamp, FLEET_FRAME, r.scan_points), now, r.stamp)
+            self._write(f"{prefix}/pose", m.pose_stamped(r.stamp, FLEET_FRAME, r.pose), now, r.stamp)
+            transforms.append((r.stamp, FLEET_FRAME, robot_frame(r.robot_id), r.pose))
+        if transforms:
+            self._write("/tf", m.tf_message(transforms), now, max(t[0] for t in transforms))
+
+    def plan_from(self, plan: FormationPlan, snap: PlanSnapshot, field: PotentialField, now: float) -> None:
+        from ros2face.coordinator import goal_poses, map_origin
+
+        m, tp, grid = self._m, snap.target_pose, field.grid
+        t = plan.stamp
+        self._write("/tf", m.tf_message([(t, FLEET_FRAME, TARGET_FRAME, tp)]), now, t)
+        self._write("/target", m.pose_stamped(t, FLEET_FRAME, tp), now, t)
+        self._write("/goals", m.pose_array(t, FLEET_FRAME, goal_poses(tp, plan.goals)), now, t)
+        origin = map_origin(Pose2D(0.0, 0.0, 0.0), grid.half)
+        occupancy = m.occupancy_grid(t, TARGET_FRAME, origin, grid.resolution, snap.occupancy)
+        self._write("/field", occupancy, now, t)
+        goals = np.asarray(plan.goals, dtype=np.float64).reshape(-1, 2).tolist()
+        text = json.dumps({"stamp": plan.stamp, "seq": plan.seq, "mode": plan.mode,
+                           "robot_ids": list(plan.robot_ids), "goals": goals})
+        self._write("/plan", m.string(text), now, plan.stamp)
+
+    def status(self, status: dict[str, Any], now: float) -> None:
+        self._write("/status", self._m.string(json.dumps(status)), now, now)
+
+    def command(self, command: FleetCommand, now: float) -> None:
+        text = json.dumps({"stamp": command.stamp, "kind": command.kind.name, "robot_id": command.robot_id,
+                           "x": command.x, "y": command.y})
+        self._write("/commands", self._m.string(text), now, command.stamp)
+
+    def close(self) -> None:
+        """Write the summary and index and close the file. Safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        self._writer.finish()
+        self._file.close()

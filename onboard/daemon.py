@@ -16,6 +16,10 @@ except a fault that is only the controllers' watchdog (`motors.auto_rearm_watchd
 that one the loop clears itself once its inputs have been fresh for 1 s, at most 3 times a minute, unless the
 fleet e-stopped the robot.
 
+With `[ros2] enabled` the robot also shows itself to ROS 2 (ros2face.robot): each cycle hands its scan,
+odometry and command to the face's own thread and goes on. With `ros2.target_topic` a validated target pose
+from ROS 2 stands in for the plan's target in the cycle that takes it (ros2face.target_input).
+
 SIGTERM / SIGINT: wheels to zero, axes idle, devices closed, token withdrawn, session closed.
 """
 
@@ -38,6 +42,7 @@ from msgs.messages import (
     LaserScan,
     RobotMode,
     RobotReport,
+    TargetEstimate,
     WheelState,
 )
 from msgs.parent_watch import watch_parent
@@ -174,6 +179,8 @@ class OnboardDaemon:
         self.last_plan_stamp: float | None = None
         self.last_output: StepOutput | None = None
         self.last_report: RobotReport | None = None  # as published
+        self.ros2_face: Any = None  # ros2face.robot.RobotFace, with [ros2] enabled
+        self.ros2_target: Any = None  # ros2face.target_input.TargetInput, with [ros2] target_topic
 
     # -- lifecycle ---------------------------------------------------------------------------------------
     def open(self) -> None:
@@ -196,6 +203,8 @@ class OnboardDaemon:
             self._closers.append(sub.close)
         queryable = serve_json(self.session, keys.robot_status(fleet, self.robot_id), self.status)
         self._closers.append(queryable.undeclare)
+        if cfg.ros2.enabled:
+            self._open_ros2()
         self.lidar.open()
         self._closers.append(self.lidar.close)
         self.motors.open()
@@ -213,6 +222,32 @@ class OnboardDaemon:
             "policy" if self.core.policy is not None else "dwa",
         )
         self.notifier.ready(status=f"{RobotMode.IDLE.name}: devices and session up")
+
+    def _open_ros2(self) -> None:
+        from ros2face.robot import RobotFace  # the `ros2` extra: only a robot with the face on needs it
+        from ros2face.target_input import TargetInput
+
+        ros2 = self.cfg.ros2
+        if ros2.target_topic:
+            self.ros2_target = TargetInput(ros2, self.cfg.limits.extent, self.cfg.max_clock_skew, self.clock,
+                                           self.rejections)
+        self.ros2_face = RobotFace(self.session, ros2, self.robot_id, self.core.mount, self.ros2_target)
+        self._closers.append(self.ros2_face.close)
+        log.info("onboard event=ros2_face domain_id=%d namespace=%s target_topic=%s", ros2.domain_id,
+                 self.ros2_face.node.name.namespace, ros2.target_topic or "-")
+
+    def _ros2_fleet_target(self) -> TargetEstimate | None:
+        """The newest validated ROS 2 target pose as a fleet-frame estimate, once; None if none is new."""
+        from ros2face.target_input import to_fleet
+
+        pose = self.ros2_target.take()
+        if pose is None:
+            return None
+        try:
+            return to_fleet(pose, self.core.anchor, self.core.history.pose_at, self.cfg.ros2.target_sigma)
+        except LookupError:  # a base_link pose before the first odometry: nowhere to put it
+            self.rejections.count(self.cfg.ros2.target_topic, "ros2_target_no_odometry")
+            return None
 
     def _stop_motors(self) -> None:
         self.motors.set_velocity(0.0, 0.0)
@@ -346,7 +381,10 @@ class OnboardDaemon:
         now = self.clock()
         wheels = self._wheels if self._wheels_fresh else None
         self._wheels_fresh = False
-        out = self.core.step(scan, wheels, plan, plan.target if plan is not None else None, now)
+        target = plan.target if plan is not None else None
+        if self.ros2_target is not None:
+            target = self._ros2_fleet_target() or target
+        out = self.core.step(scan, wheels, plan, target, now)
         self.motors.set_velocity(out.left, out.right)
         report = dataclasses.replace(out.report, rearms=self.watchdog_rearm.count, estopped=self._estopped)
         faults = self.faults()
@@ -357,6 +395,8 @@ class OnboardDaemon:
         if self._report_pub is not None:
             self._report_pub.publish(report)
         self.last_report = report
+        if self.ros2_face is not None:
+            self._hand_ros2(scan, report, out)
         self.cycles += 1
         self.last_output = out
         healthy = self._inputs_fresh(now)
@@ -374,6 +414,12 @@ class OnboardDaemon:
         self._publish_status(report, out, now, healthy)
         self.core.correct_heading()  # off the scan-to-command path: the motors have their command
         return out
+
+    def _hand_ros2(self, scan: LaserScan | None, report: RobotReport, out: StepOutput) -> None:
+        from ros2face.robot import RobotState
+
+        odom_pose = self.core.anchor.inverse().compose(report.pose)  # the report's pose is anchored
+        self.ros2_face.hand(RobotState(report.stamp, scan, odom_pose, report.v, report.w, out.v, out.w))
 
     def _inputs_fresh(self, now: float) -> bool:
         s = self.cfg.core.safety
@@ -419,6 +465,8 @@ class OnboardDaemon:
             "cycles": self.cycles,
             "scans": self.reader.count,
         }
+        if self.ros2_face is not None:
+            snapshot["ros2"] = self.ros2_face.counts()
         with self._status_lock:
             self._status = snapshot
 
@@ -449,13 +497,14 @@ def run_daemon(cfg: RobotConfig) -> int:
         matcher = daemon.core.scan_match
         log.info(
             "onboard event=stopped robot_id=%s close_s=%.3f cycles=%d scan_matches=%d "
-            "scan_matches_refused=%d %s",
+            "scan_matches_refused=%d %s%s",
             daemon.robot_id,
             time.monotonic() - t0,
             daemon.cycles,
             matcher.accepted,
             matcher.rejected,
             daemon.rejections.summary(),
+            "" if daemon.ros2_face is None else f" ros2={daemon.ros2_face.counts()}",
         )
         for s, handler in previous.items():
             signal.signal(s, handler)

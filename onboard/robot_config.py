@@ -1,8 +1,9 @@
 """`RobotConfig`: everything `follow-onboard run` reads from robot.toml, validated at load.
 
 Tables: `[core]` (onboard.core.OnboardConfig: id, anchor, model, tracker, safety, ...), `[lidar]` and
-`[motors]` (onboard.drivers.config), `[zenoh]` (msgs.zenoh_session.ZenohSettings); top-level keys are the
-fleet name and the process's own loop settings. systemd/robot.example.toml shows every table.
+`[motors]` (onboard.drivers.config), `[zenoh]` (msgs.zenoh_session.ZenohSettings), `[ros2]` (the optional
+ROS 2 face, ros2face.settings); top-level keys are the fleet name and the process's own loop settings.
+systemd/robot.example.toml shows every table.
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ from msgs.validate import Limits
 from msgs.zenoh_session import ZenohSettings
 from onboard.core import OnboardConfig
 from onboard.drivers.config import LidarDriverConfig, MotorDriverConfig
+from ros2face import graph
+from ros2face.settings import RobotRos2Settings
 
 
 @dataclass(frozen=True)
@@ -74,6 +77,7 @@ class RobotConfig:
     motors: MotorDriverConfig = param(MotorDriverConfig(), "the motor controllers")
     zenoh: ZenohSettings = param(ZenohSettings(), "how this robot joins the fleet's zenoh network")
     limits: Limits = param(Limits(), "what a plan or command received may say (msgs.validate)")
+    ros2: RobotRos2Settings = param(RobotRos2Settings(), "the optional ROS 2 face (docs/ros2.md)")
 
     def __post_init__(self) -> None:
         try:
@@ -84,6 +88,12 @@ class RobotConfig:
             keys.check_token(self.core.robot_id, "robot id")
         except ValueError as exc:
             raise ConfigError(f"core.robot_id: {exc}") from exc
+        if self.ros2.enabled and not self.ros2.namespace:
+            try:
+                graph.check_name(self.core.robot_id, "robot id")
+            except ValueError as exc:
+                raise ConfigError(f"ros2.namespace: /<robot id> is the default, but {exc}; set "
+                                  "ros2.namespace") from exc
 
 
 # CLI flag -> (table or "", key): what `follow-onboard run` lets the command line override.

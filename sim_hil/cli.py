@@ -265,7 +265,8 @@ def _run(args: argparse.Namespace) -> int:
                     model="auto" if args.model is None else args.model, world_hz=args.world_hz,
                     fleet_mode=args.mode, record_mcap=not args.no_record, faults=tuple(args.fault),
                     wheel_bias=dict(args.wheel_bias), soak_warmup=args.soak_warmup,
-                    redesignate_after=args.redesignate_after, startup_timeout=args.ready_timeout)
+                    redesignate_after=args.redesignate_after, startup_timeout=args.ready_timeout,
+                    ros2=args.ros2)
 
     def progress(text: str) -> None:
         print(f"[follow-sim run] {text}", file=sys.stderr, flush=True)
@@ -312,6 +313,8 @@ def add_run(sub) -> None:
     p.add_argument("--ready-timeout", type=float, default=60.0, metavar="S",
                    help="every process up and every robot holding a plan within S s, or exit code 3")
     p.add_argument("--no-record", action="store_true", help="no MCAP recording by the coordinator")
+    p.add_argument("--ros2", action="store_true",
+                   help="[ros2] enabled in every process: the ROS 2 face's topics too (docs/ros2.md)")
     p.add_argument("--fault", type=_fault, action="append", default=[], metavar="KIND@T[:ROBOT][:DURATION]",
                    help="inject a fault T s into the run (repeatable; kinds and figures: docs/faults.md)")
     p.add_argument("--wheel-bias", type=_wheel_bias, action="append", default=[], metavar="ROBOT=FRACTION",

@@ -81,6 +81,7 @@ class SilConfig:
     # s: when no robot has reported the target TRACKING for this long, the operator designates it again at
     # its true position (`follow-fleet target --at X Y`), as a person watching the fleet would; None: never
     redesignate_after: float | None = None
+    ros2: bool = False  # `[ros2] enabled` in every process (ros2face): what the ROS 2 face costs
 
 
 LOG_TAIL = 10  # lines of a process's log in a StartupError
@@ -384,6 +385,7 @@ class SilRun:
                 "right_sign": rig.wheels.right_sign,
             },
             "zenoh": self._robot_zenoh(rid),
+            "ros2": {"enabled": self.cfg.ros2},
         }
 
     def _robot_zenoh(self, rid: str) -> dict[str, Any]:
@@ -445,6 +447,7 @@ class SilRun:
                     "plan_rate": self.cfg.plan_rate,
                     "core": {"mode": self.cfg.fleet_mode},
                     "zenoh": {"listen": [self.coordinator_endpoint], "insecure": True},
+                    "ros2": {"enabled": self.cfg.ros2},
                 }
             )
         )

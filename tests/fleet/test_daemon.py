@@ -117,9 +117,11 @@ class FakeRobot:
 class RunningCoordinator:
     """fleet.daemon.Coordinator on its own session, planning on a thread."""
 
-    def __init__(self, plan_rate: float = 10.0, fleet_log=None, **kwargs) -> None:
+    def __init__(self, plan_rate: float = 10.0, fleet_log=None, ros2=None, **kwargs) -> None:
         self.endpoint = free_endpoint()
         self.cfg = load(listen=[self.endpoint], fleet=FLEET, plan_rate=plan_rate)
+        if ros2 is not None:
+            self.cfg = dataclasses.replace(self.cfg, ros2=ros2)
         self.session = open_session(self.cfg.zenoh)
         self.coordinator = Coordinator(self.cfg, self.session, fleet_log, **kwargs)
         self._stop = threading.Event()
@@ -381,6 +383,90 @@ def test_a_recorded_run_holds_scans_poses_target_field_and_goals(tmp_path):
             if rec["seq"] in plans:
                 np.testing.assert_allclose(rec["goals"], plans[rec["seq"]].goals)
                 assert tuple(rec["robot_ids"]) == plans[rec["seq"]].robot_ids
+
+
+def test_with_ros2_on_the_coordinator_publishes_target_goals_and_map_as_rmw_zenoh_does():
+    from ros2face import messages
+    from ros2face.settings import CoordinatorRos2Settings
+
+    c = RunningCoordinator(ros2=CoordinatorRos2Settings(enabled=True, domain_id=7))
+    a, b = FakeRobot("r1", c.endpoint, (0.0, 1.0)), FakeRobot("r2", c.endpoint, (0.0, -1.0))
+    peer = open_session(ZenohSettings(connect=(c.endpoint,)))
+    got: dict[str, list[bytes]] = {}
+    lock = threading.Lock()
+
+    def keep(sample) -> None:
+        with lock:
+            got.setdefault(str(sample.key_expr).split("/")[2], []).append(sample.payload.to_bytes())
+
+    sub = peer.declare_subscriber("7/fleet/**", keep)
+    try:
+        assert wait_for(lambda: sum(set(p.robot_ids) == {"r1", "r2"} for p in a.plans_since(0)) >= 3)
+        assert wait_for(lambda: all(len(got.get(t, [])) >= 3 for t in ("target", "goals", "map")))
+        tokens = [str(r.ok.key_expr) for r in peer.liveliness().get("@ros2_lv/7/**", timeout=2.0) if r.ok]
+        assert sum("/MP/%/%fleet/follow_fleet/%fleet%" in t for t in tokens) == 3, tokens
+        with lock:
+            goals = [messages.decode(g, "geometry_msgs/msg/PoseArray") for g in got["goals"]]
+            target = messages.decode(got["target"][-1], "geometry_msgs/msg/PoseStamped")
+            grid = messages.decode(got["map"][-1], "nav_msgs/msg/OccupancyGrid")
+        planned = [p.goals for p in a.plans_since(0) if len(p.robot_ids) == 2]
+        published = [np.array([[q.position.x, q.position.y] for q in g.poses])
+                     for g in goals if len(g.poses) == 2]
+        assert published and all(any(np.allclose(g, p) for p in planned) for g in published)
+        assert target.header.frame_id == "fleet"
+        assert np.hypot(target.pose.position.x - TARGET[0], target.pose.position.y - TARGET[1]) < 0.3
+        assert grid.header.frame_id == "fleet" and (np.asarray(grid.data) > 0).sum() > 50  # the walls
+        assert c.coordinator.status()["ros2"]["published"] >= 3
+    finally:
+        sub.undeclare()
+        peer.close()
+        a.close()
+        b.close()
+        c.close()
+
+
+def test_a_ros2_recording_beside_the_foxglove_one_decodes_every_message_with_mcap_ros2_support(tmp_path):
+    from mcap_ros2.decoder import DecoderFactory
+
+    from fleet.recording import Ros2Log, ros2_path
+
+    path = tmp_path / "run.mcap"
+    fleet_log, ros2_log = FleetLog(), Ros2Log(ros2_path(path))
+    writer = record(fleet_log, path)
+    c = RunningCoordinator(fleet_log=fleet_log, ros2_log=ros2_log)
+    a, b = FakeRobot("r1", c.endpoint, (0.0, 1.0)), FakeRobot("r2", c.endpoint, (0.0, -1.0))
+    try:
+        assert wait_for(lambda: sum(set(p.robot_ids) == {"r1", "r2"} for p in a.plans_since(0)) >= 3)
+    finally:
+        a.close()
+        b.close()
+        c.close()
+        writer.close()
+        ros2_log.close()
+    assert ros2_path(path) == tmp_path / "run.ros2.mcap" and path.exists()
+    plans = {p.seq: p for p in a.plans_since(0)}
+    decoded: dict[str, list] = {}
+    schemas: dict[str, str] = {}
+    with ros2_path(path).open("rb") as f:  # iter_decoded_messages raises on a message it cannot decode
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, _, msg in reader.iter_decoded_messages():
+            assert channel.message_encoding == "cdr" and schema.encoding == "ros2msg"
+            schemas[channel.topic] = schema.name
+            decoded.setdefault(channel.topic, []).append(msg)
+    assert schemas["/robots/r1/scan"] == "sensor_msgs/msg/PointCloud2"
+    assert schemas["/robots/r2/pose"] == "geometry_msgs/msg/PoseStamped"
+    assert schemas["/tf"] == "tf2_msgs/msg/TFMessage" and schemas["/field"] == "nav_msgs/msg/OccupancyGrid"
+    assert schemas["/goals"] == "geometry_msgs/msg/PoseArray" and schemas["/plan"] == "std_msgs/msg/String"
+    assert min(len(decoded[t]) for t in ("/robots/r1/scan", "/target", "/field", "/goals", "/plan")) >= 3
+    pose = decoded["/robots/r1/pose"][-1]
+    assert (pose.pose.position.x, pose.pose.position.y) == (0.0, 1.0)
+    cloud = decoded["/robots/r1/scan"][-1]
+    assert cloud.width == len(corridor_points())
+    for text, goals in zip(decoded["/plan"], decoded["/goals"], strict=True):
+        rec = json.loads(text.data)
+        assert np.allclose(rec["goals"], [[g.position.x, g.position.y] for g in goals.poses])
+        if rec["seq"] in plans:
+            np.testing.assert_allclose(rec["goals"], plans[rec["seq"]].goals)
 
 
 class StalledLog:

@@ -68,8 +68,8 @@ class SaturableBus(can.BusABC):
 @pytest.fixture
 def rig(tmp_path, request, monkeypatch):
     """The daemon running; `request.param` (indirect) may set "can": "slcan" (default), "virtual" or
-    "saturable" (a virtual bus the test can fill, `daemon.motors.bus`), and "lidar_stall": seconds the lidar
-    sends nothing after power-up."""
+    "saturable" (a virtual bus the test can fill, `daemon.motors.bus`), "lidar_stall": seconds the lidar
+    sends nothing after power-up, and "ros2": the [ros2] table."""
     opts = getattr(request, "param", {})
     notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     notify.bind(str(tmp_path / "notify"))
@@ -95,6 +95,7 @@ def rig(tmp_path, request, monkeypatch):
             "lidar": {"model": "ld06", "port": lidar.path},
             "motors": motors,
             "zenoh": {"listen": [endpoint()]},
+            "ros2": opts.get("ros2", {}),
         },
     )
     daemon = OnboardDaemon(cfg, notifier=SystemdNotifier(str(tmp_path / "notify"), watchdog_usec=200_000))
@@ -260,3 +261,97 @@ def test_a_plan_stamped_in_the_future_never_outranks_the_coordinators_plans(rig)
     release = FleetCommand(time.time() + 3600.0, CommandKind.RELEASE)
     daemon.inbox.on_command("", release)
     assert wait_for(lambda: daemon.status()["rejected"]["by_reason"].get("command_future") == 1)
+
+
+@pytest.mark.parametrize("rig", [{"ros2": {"enabled": True, "target_topic": "/target_pose"}}], indirect=True)
+def test_with_ros2_on_the_robot_publishes_its_scan_odometry_tf_and_command_as_rmw_zenoh_does(rig):
+    from msgs.zenoh_session import ZenohSettings, open_session
+    from ros2face import messages
+
+    daemon, _lidar, _pair, _drain = rig
+    peer = open_session(ZenohSettings(connect=daemon.cfg.zenoh.listen))
+    got: dict[str, list[bytes]] = {}
+    lock = threading.Lock()
+
+    def keep(sample) -> None:
+        with lock:
+            got.setdefault(str(sample.key_expr).split("/")[2], []).append(sample.payload.to_bytes())
+
+    sub = peer.declare_subscriber("0/r0/**", keep)
+    tokens = [str(r.ok.key_expr) for r in peer.liveliness().get("@ros2_lv/0/**", timeout=2.0) if r.ok]
+    try:
+        assert sum("/MP/" in t for t in tokens) == 4 and sum("/MS/" in t for t in tokens) == 1, tokens
+        assert any("/MS/%/%r0/follow_onboard/%target_pose/geometry_msgs::msg::dds_::PoseStamped_/" in t
+                   for t in tokens)
+        assert wait_for(lambda: all(len(got.get(t, [])) >= 3 for t in ("scan", "odom", "tf", "cmd_vel")))
+        with lock:
+            scan = messages.decode(got["scan"][-1], "sensor_msgs/msg/LaserScan")
+            cmd = messages.decode(got["cmd_vel"][-1], "geometry_msgs/msg/TwistStamped")
+            odom = messages.decode(got["odom"][-1], "nav_msgs/msg/Odometry")
+        ranges = np.asarray(scan.ranges)
+        assert np.median(ranges[np.isfinite(ranges)]) == pytest.approx(3.0, abs=0.05)  # the round room
+        assert abs(messages.stamp_seconds(scan.header.stamp) - time.time()) < 1.0
+        assert (cmd.twist.linear.x, cmd.twist.angular.z) == (0.0, 0.0)  # IDLE: no target
+        assert odom.header.frame_id == "odom" and odom.child_frame_id == "base_link"
+        assert wait_for(lambda: daemon.status()["ros2"]["published"] >= 3)  # the status is a snapshot
+    finally:
+        sub.undeclare()
+        peer.close()
+
+
+@pytest.mark.parametrize("rig", [{"ros2": {"enabled": True, "target_topic": "/target_pose"}}], indirect=True)
+def test_hostile_ros2_target_poses_are_counted_and_never_move_a_wheel(rig):
+    from msgs.geometry import Pose2D
+    from msgs.zenoh_session import ZenohSettings, open_session
+    from ros2face import graph, messages
+
+    daemon, _lidar, pair, _drain = rig
+    t = messages.ros_type("geometry_msgs/msg/PoseStamped")
+    key = graph.topic_key(0, "/target_pose", t.name, t.hash)
+    peer = open_session(ZenohSettings(connect=daemon.cfg.zenoh.listen))
+
+    def pose(x: float, y: float, stamp: float, frame: str = "fleet") -> bytes:
+        msg = messages.pose_stamped(stamp, frame, Pose2D(0.0, 0.0, 0.0))
+        msg.pose.position.x, msg.pose.position.y = x, y
+        return messages.cdr(msg)
+
+    try:
+        assert wait_for(lambda: daemon.cycles > 0)
+        now = time.time()
+        hostile = [pose(math.nan, 1.0, now), pose(1.0, math.inf, now), pose(1e9, 0.0, now),
+                   pose(1.0, 0.0, now + 3600.0), pose(1.0, 0.0, now - 3600.0), pose(1.0, 0.0, now, "map"),
+                   b"\x00\x01\x00\x00garbage"]
+        for payload in hostile:
+            peer.put(key, payload)
+        reasons = ("not_finite", "out_of_range", "stamp_future", "stamp_stale", "frame_unknown", "malformed")
+
+        def counted() -> dict[str, int]:
+            return daemon.status()["rejected"]["by_reason"]
+
+        assert wait_for(lambda: sum(counted().get(f"ros2_target_{r}", 0) for r in reasons) == 7), counted()
+        assert counted()["ros2_target_not_finite"] == 2
+        time.sleep(0.3)
+        assert daemon.ros2_target.accepted == 0
+        assert all(c.turns_per_s == 0.0 for c in pair.commands), "a hostile pose moved a wheel"
+        peer.put(key, pose(2.0, 0.0, time.time()))
+        assert wait_for(lambda: daemon.ros2_target.accepted == 1)
+    finally:
+        peer.close()
+
+
+@pytest.mark.parametrize("rig", [{"ros2": {"enabled": True}}], indirect=True)
+def test_a_stalled_ros2_face_never_slows_the_control_loop(rig):
+    """The face's thread stuck for seconds (a sender blocked, a slow serializer): the loop still runs a
+    cycle per scan and the face keeps only the newest state."""
+    daemon, _lidar, _pair, _drain = rig
+    release = threading.Event()
+    daemon.ros2_face._courier._work = lambda _state: release.wait(5.0)
+    try:
+        assert wait_for(lambda: daemon.cycles > 0)
+        cycles0 = daemon.cycles
+        time.sleep(1.5)
+        assert daemon.cycles - cycles0 >= 12  # a scan every 0.1 s
+        counts = daemon.status()["ros2"]
+        assert counts["dropped"] >= 10 and counts["published"] <= 1
+    finally:
+        release.set()
