@@ -72,7 +72,7 @@ def _eval(args: argparse.Namespace) -> int:
     if (args.table is None) == (not args.scenario):
         print("follow-sim eval: give --table or --scenario (one or more), not both", file=sys.stderr)
         return 2
-    if args.scenario:
+    if args.scenario or args.table == "hard":
         run = _eval_scenes
     else:
         run = _eval_occlusion if args.table == "occlusion" else _eval_paper
@@ -120,13 +120,14 @@ def _eval_scenes(args: argparse.Namespace, model: str, out: Path, meta: dict) ->
     from sim_hil import scene_eval as se
 
     methods = se.parse_methods(args.methods)
-    scenes = se.load_scenes(args.scenario)
-    with tqdm(total=len(scenes) * len(methods) * args.episodes, desc="eval scenes", unit="episode",
+    name = args.table or "scenes"
+    scenes = se.hard_scenes() if args.table == "hard" else se.load_scenes(args.scenario)
+    with tqdm(total=len(scenes) * len(methods) * args.episodes, desc=f"eval {name}", unit="episode",
               file=sys.stderr) as bar:
         result = se.scenes_table(scenes, methods, args.episodes, args.seed, args.duration, model_path=model,
                                  plan_rate_hz=args.plan_rate, workers=args.workers, out=out,
                                  progress=bar.update)
-    files = se.write_outputs(result, out, {**meta, "scenes": scenes, "methods": list(methods)})
+    files = se.write_outputs(result, out, {**meta, "scenes": scenes, "methods": list(methods)}, name)
     return files, se.markdown(result, meta["planner"]), se.contract_view(result)
 
 
@@ -145,13 +146,15 @@ def _eval_occlusion(args: argparse.Namespace, model: str, out: Path, meta: dict)
 
 def add_eval(sub) -> None:
     p = sub.add_parser("eval", help="the paper's tables in the fast simulator: JSON, markdown and plots")
-    p.add_argument("--table", choices=("formation", "local", "overall", "occlusion"), default=None,
+    p.add_argument("--table", choices=("formation", "local", "overall", "occlusion", "hard"), default=None,
                    help="formation: Table I; local: Table II; overall: Table III; occlusion: the target "
-                        "behind a wall from every lidar (sim_hil.occlusion_eval)")
+                        "behind a wall from every lidar (sim_hil.occlusion_eval); hard: Table III's methods "
+                        "on the hard suite, sim_hil/scenarios/hard (as --scenario)")
     p.add_argument("--scenario", action="append", default=[], metavar="FILE_OR_NAME",
                    help="instead of --table: this scene (a shipped name or a TOML file; repeatable) with "
                         "--methods, Table III's metrics per scene (sim_hil.scene_eval)")
-    p.add_argument("--methods", default="single,fixed,ours", help="--scenario only: which of Table III's")
+    p.add_argument("--methods", default="single,fixed,ours",
+                   help="--scenario and --table hard: which of Table III's")
     p.add_argument("--episodes", type=int, default=50, help="episodes per cell")
     p.add_argument("--seed", type=int, default=0, help="episode k of every cell runs with seed S + k")
     p.add_argument("--planner", choices=("auto", "policy", "classical"), default="auto",

@@ -1,4 +1,5 @@
-"""`follow-sim eval --scenario FILE_OR_NAME ...`: Table III's methods on any scenes, with Table III's metrics.
+"""`follow-sim eval --scenario FILE_OR_NAME ...`: Table III's methods on any scenes, with Table III's metrics;
+`--table hard`: the same on the shipped hard suite (sim_hil/scenarios/hard/*.toml).
 
 Each scene is loaded once up front (a bad file fails before any episode runs, with the loader's error naming
 the key); episodes then run through `sim_hil.evaluation.evaluate_cells`, so episode k of every method meets
@@ -16,6 +17,7 @@ import numpy as np
 from msgs.errors import ConfigError
 from sim_hil import evaluation as ev
 from sim_hil.scenarios import ScenarioError, load_scenario
+from sim_hil.scenarios.loader import HARD
 
 METHODS = tuple(ev.OVERALL_METHODS)  # single, fixed, ours
 CONTRACT = ("following_score", "success_rate", "avg_obstacle_distance_m", "collisions", "episodes")
@@ -40,6 +42,12 @@ def load_scenes(refs: list[str]) -> dict[str, str]:
         is_file = ref.endswith(".toml") or "/" in ref
         scenes[sc.name] = str(Path(ref).resolve()) if is_file else ref
     return scenes
+
+
+def hard_scenes() -> dict[str, str]:
+    """The hard suite: doors between rooms, a corridor with corners, a narrow corridor with people both ways,
+    a dense open crowd (docs/scenarios.md)."""
+    return load_scenes([str(p) for p in sorted(HARD.glob("*.toml"))])
 
 
 def scenes_table(scenes: dict[str, str], methods: tuple[str, ...], episodes: int, seed: int,

@@ -25,6 +25,7 @@ from sim_hil.world.geometry import Circle, Polygon, Polyline, Rectangle, Segment
 from sim_hil.world.specs import RobotSpec
 
 SHIPPED = Path(__file__).resolve().parent
+HARD = SHIPPED / "hard"  # the hard suite: `follow-sim eval --table hard`
 TARGET_SPEED_MAX = 0.4  # m/s, the paper's target speed range [0, 0.4]
 
 

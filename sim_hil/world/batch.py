@@ -9,7 +9,10 @@ robots (yielding to the target, pedestrians and each other: `movers`), test ever
 static geometry, pedestrians, other robots (under test and scripted) and the target, put back a robot that
 collides (where it started the step, zero velocity; reported for that step), then move the pedestrians and the
 target (social force, kept out of every robot's body). A robot under test's collisions are measured, never
-prevented; the target, pedestrians and robots never walk into one another.
+prevented; the target, pedestrians and robots never walk into one another. A walker whose goal is not in
+plain sight (a wall in the way) walks a route planned over the static map when the goal is set
+(`routing.Router`), the social force taking it to the next waypoint in sight; one that walks straight at a
+goal in sight walks exactly as the social force alone takes it. Random goals are drawn reachable.
 
 Arrays are padded so that worlds with different scenarios share one shape: absent pedestrians, pillars and
 scripted robots have radius 0; absent segments lie far away (FAR) and are skipped by count in the lidar.
@@ -30,6 +33,7 @@ from sim_hil.world.geometry import StaticMap, segment_hits_circles, segments_cro
 from sim_hil.world.kinematics import integrate_arc, limit_velocity, wheel_speeds
 from sim_hil.world.movers import MoverParams, mover_step
 from sim_hil.world.raycast import scan_batch
+from sim_hil.world.routing import Router, follow_routes, line_clear
 from sim_hil.world.specs import RobotSpec
 
 if TYPE_CHECKING:
@@ -40,6 +44,10 @@ FAR = 1.0e6
 GOAL_REACHED = 0.3  # m: a walker switches to its next goal inside this distance
 STUCK_TIME = 20.0  # s: a pedestrian that has not reached its goal by then draws a new one
 SPAWN_TRIES = 200
+ROUTE_MARGIN = 0.05  # m: route cells keep the body this much clear of walls
+ROUTE_SIGHT = 0.15  # m: a waypoint is in sight when the line to it keeps the body this much clear of walls
+ROUTE_LOST = 0.0  # m: a walker whose line to its waypoint keeps the body less than this clear replans
+KEEP_RIGHT = 0.4  # m: how far right of its waypoints a walker passes, room allowing (routing.follow_routes)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -59,6 +67,7 @@ class _Episode:
     route_index: int
     goal_regions: tuple
     target_region: object
+    routers: dict  # body radius -> Router, built on first need, shared by the worlds of one scenario
 
 
 class BatchWorld:
@@ -89,7 +98,7 @@ class BatchWorld:
             self._rng_lidar.append(np.random.default_rng(lidar))
             self._rng_enc.append(np.random.default_rng(enc))
         B, R = self.n_worlds, self.n_robots
-        self._cap = {"S": 0, "C": 0, "P": 0, "M": 0, "W": 1}
+        self._cap = {"S": 0, "C": 0, "P": 0, "M": 0, "W": 1, "V": 1}
         self.time = np.zeros(B)
         self.step_count = np.zeros(B, dtype=np.int64)
         self.robot_poses = np.zeros((B, R, 3))
@@ -149,6 +158,12 @@ class BatchWorld:
         grow("agent_vpref", (B, A), 0.0)
         grow("agent_radius", (B, A), 0.0)
         grow("agent_goal_age", (B, A), 0.0)
+        # each walker's route: waypoints (the last is agent_goal), how many, and the one it walks to
+        grow("route_points", (B, A, cap["V"], 2), FAR)
+        grow("route_room", (B, A, cap["V"]), 0.0)
+        grow("route_len", (B, A), 0, np.int64)
+        grow("route_index", (B, A), 0, np.int64)
+        grow("route_blind", (B, A), False, bool)  # no route to the goal: walks straight at it, never replans
         grow("target_heading", (B,), 0.0)
         grow("mover_pos", (B, M, 2), FAR)
         grow("mover_vel", (B, M, 2), 0.0)
@@ -158,7 +173,7 @@ class BatchWorld:
         grow("mover_route", (B, M, W, 2), FAR)
         grow("mover_route_len", (B, M), 0, np.int64)
         grow("mover_route_index", (B, M), 0, np.int64)
-        self._cap = {"S": S, "C": C, "P": P, "M": M, "W": W}
+        self._cap = {"S": S, "C": C, "P": P, "M": M, "W": W, "V": cap["V"]}
 
     # ----- episodes ---------------------------------------------------------------------------------------
     def reset(self, b: int, scenario: Scenario | None = None) -> None:
@@ -189,20 +204,23 @@ class BatchWorld:
         t = sc.target
         route = [np.array(g, dtype=np.float64) for g in t.goals]
         target_region = t.goal_region or sc.bounds.shrunk(t.radius + 0.2)
+        ped = sc.pedestrians
+        goal_regions = ped.goal_regions or ped.spawn_regions
+        shared = next((e.routers for e in self._episodes if e is not None and e.scenario is sc), {})
+        self._episodes[b] = _Episode(sc, m, route, 0, goal_regions, target_region, shared)
         self.agent_pos[b] = FAR
         self.agent_vel[b] = 0.0
         self.agent_goal[b] = FAR
         self.agent_vpref[b] = 0.0
         self.agent_radius[b] = 0.0
         self.agent_goal_age[b] = 0.0
+        self.route_len[b] = 0
         self.agent_pos[b, 0] = (t.start.x, t.start.y)
-        self.agent_goal[b, 0] = route[0] if route else (t.start.x, t.start.y)
         self.agent_vpref[b, 0] = t.speed
         self.agent_radius[b, 0] = t.radius
+        self._set_goal(b, 0, route[0] if route else (t.start.x, t.start.y))
         self.target_heading[b] = t.start.theta
 
-        ped = sc.pedestrians
-        goal_regions = ped.goal_regions or ped.spawn_regions
         placed = [np.array([t.start.x, t.start.y, t.radius])] + [
             np.array([*p[:2], self.robot_spec.radius]) for p in spawns
         ]
@@ -212,11 +230,12 @@ class BatchWorld:
             pos = _free_point(rng, region, ped.radius, m, placed)
             placed.append(np.array([*pos, ped.radius]))
             self.agent_pos[b, 1 + k] = pos
-            self.agent_goal[b, 1 + k] = _free_point(
-                rng, goal_regions[k % len(goal_regions)], ped.radius, m, []
+            self.agent_radius[b, 1 + k] = ped.radius
+            goal = _free_point(
+                rng, goal_regions[k % len(goal_regions)], ped.radius, m, [], self._reachable_from(b, 1 + k)
             )
             self.agent_vpref[b, 1 + k] = rng.uniform(*ped.speed)
-            self.agent_radius[b, 1 + k] = ped.radius
+            self._set_goal(b, 1 + k, goal)
 
         self.mover_pos[b] = FAR
         self.mover_vel[b] = 0.0
@@ -250,8 +269,67 @@ class BatchWorld:
             self.mover_delay[b, j] = delay
             self.mover_radius[b, j] = radius
 
-        self._episodes[b] = _Episode(sc, m, route, 0, goal_regions, target_region)
         self._scan_cache = None
+
+    # ----- routes -----------------------------------------------------------------------------------------
+    def _router(self, b: int, radius: float) -> Router:
+        ep = self._episodes[b]
+        router = ep.routers.get(radius)
+        if router is None:
+            sc, m = ep.scenario, ep.static
+            corners = np.concatenate([
+                np.array([[sc.bounds.xmin, sc.bounds.ymin], [sc.bounds.xmax, sc.bounds.ymax]]),
+                m.segments.reshape(-1, 2),
+                m.circles[:, :2] - m.circles[:, 2:],
+                m.circles[:, :2] + m.circles[:, 2:],
+            ])
+            lo, hi = corners.min(axis=0) - 0.5, corners.max(axis=0) + 0.5
+            router = ep.routers[radius] = Router(m, radius, (lo[0], lo[1], hi[0], hi[1]), margin=ROUTE_MARGIN,
+                                                  sight=ROUTE_SIGHT)
+        return router
+
+    def _in_sight(self, b: int, p, q, clearance: float) -> bool:
+        n = int(self.n_segments[b])
+        return line_clear(float(p[0]), float(p[1]), float(q[0]), float(q[1]), self.segments[b], n,
+                          self.pillars[b], clearance)
+
+    def _reachable_from(self, b: int, a: int):
+        """Whether walker a of world b, from where it stands now, can walk to a point: in plain sight, or by
+        a route."""
+        start, radius = self.agent_pos[b, a].copy(), float(self.agent_radius[b, a])
+
+        def reachable(q) -> bool:
+            return self._in_sight(b, start, q, radius) or self._router(b, radius).reachable(start, q)
+
+        return reachable
+
+    def _set_goal(self, b: int, a: int, goal) -> None:
+        """Walker a's new goal, and its route there from where it stands."""
+        self.agent_goal[b, a] = np.asarray(goal, dtype=np.float64)
+        self._plan(b, a)
+
+    def _plan(self, b: int, a: int) -> None:
+        """Walker a's route to its goal from where it stands: just the goal where that is in sight."""
+        start, goal, radius = self.agent_pos[b, a], self.agent_goal[b, a], float(self.agent_radius[b, a])
+        path, room, blind = goal[None], np.zeros(1), False
+        if radius > 0.0 and not self._in_sight(b, start, goal, radius):
+            router = self._router(b, radius)
+            route = router.route(start, goal)
+            blind = route is None
+            if not blind:
+                path, room = route, router.room(route)
+        if len(path) > self._cap["V"]:
+            self._cap["V"] = len(path)
+            grown = np.full(self.route_points.shape[:2] + (len(path), 2), FAR)
+            grown[:, :, : self.route_points.shape[2]] = self.route_points
+            grown_room = np.zeros(grown.shape[:3])
+            grown_room[:, :, : self.route_room.shape[2]] = self.route_room
+            self.route_points, self.route_room = grown, grown_room
+        self.route_points[b, a, : len(path)] = path
+        self.route_room[b, a, : len(path)] = room
+        self.route_len[b, a] = len(path)
+        self.route_index[b, a] = 0
+        self.route_blind[b, a] = blind
 
     # ----- stepping ---------------------------------------------------------------------------------------
     def step(self, commands: np.ndarray) -> BatchStepInfo:
@@ -323,6 +401,27 @@ class BatchWorld:
         self.mover_pos = pos
         self.mover_route_index = self.mover_route_index + reached
 
+    def _steer(self) -> np.ndarray:
+        """(B, A, 2) the point each walker's social force walks to: its goal, or the next waypoint in sight
+        on its route; a walker pushed out of sight of its waypoint plans again from where it is, and so does
+        one whose goal was set from outside (`agent_goal` written directly)."""
+        steer = np.empty_like(self.agent_goal)
+        replan = np.empty(self.agent_radius.shape, dtype=bool)
+
+        def follow(which):
+            follow_routes(self.agent_pos, self.agent_radius, self.agent_goal, self.route_points,
+                          self.route_room, self.route_len, self.route_index, self.route_blind, self.segments,
+                          self.n_segments, self.pillars, self.crowd.arrive_distance, GOAL_REACHED,
+                          ROUTE_SIGHT, ROUTE_LOST, KEEP_RIGHT, ROUTE_MARGIN, which, steer, replan)
+
+        follow(np.ones(replan.shape, dtype=bool))
+        if replan.any():
+            again = replan.copy()
+            for b, a in zip(*np.nonzero(again), strict=True):
+                self._plan(int(b), int(a))
+            follow(again)
+        return steer
+
     def _step_crowd(self, robot_poses: np.ndarray) -> None:
         movers = np.concatenate([self.mover_pos, self.mover_radius[..., None]], -1)
         bodies = np.concatenate(
@@ -337,7 +436,7 @@ class BatchWorld:
         pos, vel = social_force_step(
             self.agent_pos,
             self.agent_vel,
-            self.agent_goal,
+            self._steer(),
             self.agent_vpref,
             self.agent_radius,
             self.segments,
@@ -362,21 +461,23 @@ class BatchWorld:
         ep, rng = self._episodes[b], self._rng_dyn[b]
         m = ep.static
         self.agent_goal_age[b, a] = 0.0
+        reachable = self._reachable_from(b, a)
         if a > 0:
             region = ep.goal_regions[(a - 1) % len(ep.goal_regions)]
-            self.agent_goal[b, a] = _free_point(rng, region, self.agent_radius[b, a], m, [])
+            self._set_goal(b, a, _free_point(rng, region, self.agent_radius[b, a], m, [], reachable))
             return
         after = ep.scenario.target.after_last
         if ep.route_index + 1 < len(ep.route):
             ep.route_index += 1
-            self.agent_goal[b, 0] = ep.route[ep.route_index]
+            self._set_goal(b, 0, ep.route[ep.route_index])
         elif after == "loop" and ep.route:
             ep.route_index = 0
-            self.agent_goal[b, 0] = ep.route[0]
+            self._set_goal(b, 0, ep.route[0])
         elif after == "random":
-            self.agent_goal[b, 0] = _free_point(rng, ep.target_region, self.agent_radius[b, 0], m, [])
+            goal = _free_point(rng, ep.target_region, self.agent_radius[b, 0], m, [], reachable)
+            self._set_goal(b, 0, goal)
         else:
-            self.agent_goal[b, 0] = self.agent_pos[b, 0]
+            self._set_goal(b, 0, self.agent_pos[b, 0])
             self.agent_vpref[b, 0] = 0.0
 
     def _collisions(self, poses: np.ndarray) -> np.ndarray:
@@ -631,11 +732,12 @@ def _clear(m, pos: np.ndarray, radius: float, placed: list) -> bool:
     return all(np.hypot(*(pos - c[:2])) >= radius + c[2] + 0.1 for c in placed)
 
 
-def _free_point(rng: np.random.Generator, region, radius: float, m, placed: list) -> np.ndarray:
-    """A uniform point in `region` clear of static geometry and of `placed` circles (best effort)."""
+def _free_point(rng: np.random.Generator, region, radius: float, m, placed: list, accept=None) -> np.ndarray:
+    """A uniform point in `region` clear of static geometry and of `placed` circles, and one that `accept`
+    (point -> bool) accepts where it is given (best effort)."""
     pos = region.sample(rng)
     for _ in range(SPAWN_TRIES):
-        if _clear(m, pos, radius, placed):
+        if _clear(m, pos, radius, placed) and (accept is None or accept(pos)):
             return pos
         pos = region.sample(rng)
     return pos
