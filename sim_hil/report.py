@@ -43,6 +43,10 @@ def _flat(d: dict, prefix: str = "") -> dict[str, object]:
     return out
 
 
+def _value(v: object) -> str:
+    return format(v, ".5g") if isinstance(v, float) else str(v)
+
+
 def figures(keys: Iterable[str] | None = None) -> Callable[[dict], list[str]]:
     """A two-column table of the result's values, nested keys as `a.b`, restricted to those under `keys`."""
     wanted = tuple(keys) if keys is not None else None
@@ -51,7 +55,7 @@ def figures(keys: Iterable[str] | None = None) -> Callable[[dict], list[str]]:
         rows = _flat(result)
         if wanted is not None:
             rows = {k: v for k, v in rows.items() if any(k == w or k.startswith(w + ".") for w in wanted)}
-        return ["| figure | value |", "|---|---|", *(f"| `{k}` | {v} |" for k, v in rows.items())]
+        return ["| figure | value |", "|---|---|", *(f"| `{k}` | {_value(v)} |" for k, v in rows.items())]
 
     return render
 
@@ -64,6 +68,12 @@ def table(name: str) -> Callable[[dict], list[str]]:
         return evaluation.markdown(name, result, POLICY).rstrip("\n").splitlines()
 
     return render
+
+
+def hard_table(result: dict) -> list[str]:
+    from sim_hil import scene_eval  # numpy and the world: only when a table is rendered
+
+    return scene_eval.markdown(result, POLICY).rstrip("\n").splitlines()
 
 
 @dataclass(frozen=True)
@@ -107,6 +117,9 @@ MEASUREMENTS = (
     Measurement("table-occlusion", "Occlusion: the target behind a wall from every lidar for 5 s",
                 (*SIM, "eval", "--table", "occlusion", "--episodes", "80", "--seed", "200", "--hide-at", "3",
                  "--workers", "2", "--out", "out/report/occlusion"), figures(), 5),
+    Measurement("table-hard", "The hard suite: doors, corners, a narrow corridor both ways, a dense plaza",
+                (*SIM, "eval", "--table", "hard", "--episodes", "10", "--seed", "0", "--workers", "2",
+                 "--out", "out/report/hard"), hard_table, 12),
     Measurement("sil-crowd", "The main job: the process-level SIL, crowd, 3 robots, 30 s",
                 (*SIM, "run", "--scenario", "crowd", "--robots", "3", "--duration", "30", "--out",
                  "out/report/sil"),
