@@ -137,6 +137,8 @@ MEASUREMENTS = (
                 ("-m", "fleet.cli", "bench", "--sizes", "10", "100", "--repeats", "30"), figures(), 1),
     Measurement("bench-sim", "`follow-sim bench`: the batch world and the fast fleet",
                 (*SIM, "bench"), figures(), 1),
+    Measurement("bench-drivers", "`python -m sim_hil.devices.bench`: the drivers on their emulators",
+                ("-m", "sim_hil.devices.bench", "--trials", "3"), figures(), 1),
     Measurement("bench-slcan", "`python -m sim_hil.devices.bench_slcan`: the slcan path",
                 ("-m", "sim_hil.devices.bench_slcan"), figures(), 1),
     Measurement("bench-compare", "`make bench-compare BASE=3960bc4`: speed as ratios against a base commit",
