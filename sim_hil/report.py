@@ -47,15 +47,26 @@ def _value(v: object) -> str:
     return format(v, ".5g") if isinstance(v, float) else str(v)
 
 
-def figures(keys: Iterable[str] | None = None) -> Callable[[dict], list[str]]:
-    """A two-column table of the result's values, nested keys as `a.b`, restricted to those under `keys`."""
+def figures(keys: Iterable[str] | None = None,
+            omit: Iterable[str] = ("kind", "robot")) -> Callable[[dict], list[str]]:
+    """The result's values restricted to those under `keys`, one bullet per group of siblings: `a.b` x, `a.c`
+    y become "- `a`: b x, c y". Fields named in `omit` (a fault row's kind and robot: in its name) are left
+    out."""
     wanted = tuple(keys) if keys is not None else None
+    dropped = set(omit)
 
     def render(result: dict) -> list[str]:
         rows = _flat(result)
         if wanted is not None:
             rows = {k: v for k, v in rows.items() if any(k == w or k.startswith(w + ".") for w in wanted)}
-        return ["| figure | value |", "|---|---|", *(f"| `{k}` | {_value(v)} |" for k, v in rows.items())]
+        groups: dict[str, list[str]] = {}
+        for key, value in rows.items():
+            group, _, field = key.rpartition(".")
+            if field in dropped and group:
+                continue
+            groups.setdefault(group, []).append(f"{field if group else f'`{field}`'} {_value(value)}")
+        top = groups.pop("", [])
+        return [f"- {', '.join(top)}"] * bool(top) + [f"- `{g}`: {', '.join(f)}" for g, f in groups.items()]
 
     return render
 
@@ -126,7 +137,7 @@ MEASUREMENTS = (
                 figures(("following_score", "avg_obstacle_distance_m", "collisions", "cpu_cores",
                          "command_gap_max_s", "motor_faults", "rearms", "late_steps", "max_lateness_s")),
                 1.5),
-    *(Measurement(f"faults-{name}", f"Faults in the process-level SIL: {title} (docs/faults.md)",
+    *(Measurement(f"faults-{name}", f"SIL faults (docs/faults.md): {title}",
                   (*SIM, "run", "--scenario", "crowd", "--robots", robots, "--duration", duration,
                    "--no-record", "--out", "out/report/faults", *args), figures(keys), 0.7)
       for name, title, robots, duration, args, keys in FAULT_RUNS),
@@ -153,9 +164,11 @@ def _git(*args: str) -> str:
 
 
 def commit() -> str:
-    """The short commit, `+dirty` when tracked files differ from it."""
+    """The short commit, `+dirty` when tracked files other than the stored results differ from it."""
     head = _git("rev-parse", "--short", "HEAD") or "unknown"
-    return head + ("+dirty" if _git("status", "--porcelain", "--untracked-files=no") else "")
+    measured = ("--", ".", ":!docs/results", ":!docs/results.md")  # what a rerun writes is not the code
+    changed = _git("status", "--porcelain", "--untracked-files=no", *measured)
+    return head + ("+dirty" if changed else "")
 
 
 def machine() -> str:

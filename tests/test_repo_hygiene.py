@@ -1,4 +1,4 @@
-"""The reference stays readable: docs short, module docstrings short, no lab notes in code, no import cycles."""
+"""The reference stays readable: short docs and module docstrings, no lab notes in code, no import cycles."""
 
 import ast
 import re

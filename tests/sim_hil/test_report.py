@@ -44,9 +44,12 @@ def test_the_page_is_a_function_of_the_stored_records_and_one_date_line(tmp_path
     assert "Not measured yet: `follow-sim report --rerun bench-sim`." in first
 
 
-def test_fault_rows_are_keyed_by_their_fault():
-    rows = figures(("faults",))({"faults": [{"fault": "lidar-unplug@3:r0", "stop_s": 0.2}], "other": 1})
-    assert rows[2:] == ["| `faults.lidar-unplug@3:r0.stop_s` | 0.2 |"]
+def test_figures_are_grouped_by_their_parent_and_fault_rows_keyed_by_their_fault():
+    result = {"faults": [{"fault": "lidar-unplug@3:r0", "kind": "lidar-unplug", "stop_s": 0.123456}],
+              "cpu_cores": {"r0": 0.125, "r1": 0.126}, "following_score": 100.0, "other": 1}
+    assert figures(("following_score", "cpu_cores", "faults"))(result) == [
+        "- `following_score` 100", "- `faults.lidar-unplug@3:r0`: stop_s 0.12346",
+        "- `cpu_cores`: r0 0.125, r1 0.126"]
 
 
 def test_an_unknown_name_is_refused_before_anything_runs(tmp_path):
