@@ -5,10 +5,6 @@ Every child starts in a new session (its own process group), so a stop reaches w
 and is called from `finally`, `atexit` and the SIGTERM/SIGINT handlers of the `follow-sim run` process. A
 harness that dies without any of these (SIGKILL, a killed pytest) leaves no process either: every child gets
 this process's pid in the environment and stops once it is re-parented (`msgs.parent_watch`).
-
-Children run CHILD_NICE levels below this process: the emulated lidars and ODrives in this process stand for
-separate silicon, which a busy robot computer cannot starve. On a loaded machine the software under test
-waits, never the hardware it is tested against.
 """
 
 from __future__ import annotations
@@ -26,8 +22,6 @@ from typing import Any
 from msgs.parent_watch import PARENT_PID_ENV
 
 log = logging.getLogger(__name__)
-
-CHILD_NICE = 5  # nice levels below the harness (the emulated devices)
 
 
 @dataclass
@@ -68,10 +62,6 @@ class Supervisor:
             cwd=self.run_dir,
         )
         out.close()
-        try:  # the child's threads, all started after this, inherit it (Linux niceness is per thread)
-            os.setpriority(os.PRIO_PROCESS, proc.pid, os.getpriority(os.PRIO_PROCESS, 0) + CHILD_NICE)
-        except (OSError, AttributeError) as exc:
-            log.warning("sil event=nice_failed name=%s detail=%r", name, str(exc))
         child = Child(name, argv, log_path, proc)
         self.children[name] = child
         log.info("sil event=spawn name=%s pid=%d argv=%s", name, proc.pid, " ".join(argv))

@@ -61,13 +61,15 @@ def test_a_static_wall_stays_put_across_frames_while_the_robot_turns_and_drives(
 
 
 def test_a_moving_pedestrian_leaves_a_trail():
-    """The hits around a walking pedestrian move, from the oldest frame to the newest, by what it walked."""
+    """The hits around a walking pedestrian move, from the oldest frame to the newest, by what it walked: over
+    every lone walker near the standing robot for 90 s of crowd, the hits' centroid shifts by the walker's
+    true shift to within half a 0.15 m cell at the median and one cell at the 90th percentile (a centroid
+    of a few cells of a partly seen body is quantised), and nearly always visibly (> 0.1 m)."""
     world = World(load_scenario("crowd"), seed=0, n_robots=1)
     spec = world.robot_spec
     stack = MapStack(SPEC)
-    history = []
-    checked = 0
-    for _ in range(300):
+    history, errors, shifts, walkers = [], [], [], set()
+    for _ in range(900):
         pose = world.robot_poses[0]
         stack.add(beams_to_odom(world.scan(0), spec.lidar.mount, pose))
         history.append(world.pedestrian_positions.copy())
@@ -83,24 +85,24 @@ def test_a_moving_pedestrian_leaves_a_trail():
                 if c_old is None or c_new is None:
                     continue
                 shift = c_new - c_old
-                assert np.hypot(*shift) > 0.1
-                assert np.hypot(*(shift - (new[p] - old[p]))) < 0.1
-                checked += 1
-        if checked >= 5:
-            break
+                shifts.append(np.hypot(*shift))
+                errors.append(np.hypot(*(shift - (new[p] - old[p]))))
+                walkers.add(p)
         world.step(np.zeros((1, 2)))
-    assert checked >= 5, f"only {checked} pedestrians walked alone through the grid"
+    assert len(errors) >= 30 and len(walkers) >= 3, (len(errors), walkers)
+    assert np.median(errors) < 0.5 * SPEC.resolution and np.quantile(errors, 0.9) < SPEC.resolution
+    assert np.mean(np.array(shifts) > 0.1) >= 0.9
 
 
 def _lone_walkers(old, new, others):
-    """Pedestrians well inside the grid, walking (> 0.2 m in the stack's time span), 1 m from anyone else."""
-    everyone = np.vstack([new, others])
+    """Pedestrians well inside the grid, walking (> 0.2 m in the stack's time span), 1 m from anyone else at
+    the start and at the end of it (another body near either end would pull the hits' centroid)."""
     out = []
     for p in range(len(new)):
-        d = np.hypot(*(everyone - new[p]).T)
-        d[p] = np.inf
+        d = min(np.delete(np.hypot(*(when - when[p]).T), p).min()
+                for when in (np.vstack([new, others]), np.vstack([old, others])))
         inside = (SPEC.x_min + 0.6 < new[p, 0] < SPEC.x_max - 0.6) and (abs(new[p, 1]) < SPEC.y_max - 0.6)
-        if inside and d.min() > 1.0 and np.hypot(*(new[p] - old[p])) > 0.2:
+        if inside and d > 1.0 and np.hypot(*(new[p] - old[p])) > 0.2:
             out.append(p)
     return out
 
