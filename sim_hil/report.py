@@ -74,19 +74,18 @@ def figures(keys: Iterable[str] | None = None,
 
 
 def table(name: str) -> Callable[[dict], list[str]]:
-    """One of the paper's tables as `follow-sim eval` prints it, beside the paper's figures."""
+    """A table as `follow-sim eval --table NAME` prints it (the paper's beside the paper's figures; `hard` per
+    scene and method), without its planner line."""
     def render(result: dict) -> list[str]:
-        from sim_hil import evaluation  # numpy and the world: only when a table is rendered
+        from sim_hil import evaluation, scene_eval  # numpy and the world: only when a table is rendered
 
-        return evaluation.markdown(name, result, POLICY).rstrip("\n").splitlines()[2:]  # no planner line
+        if name == "hard":
+            text = scene_eval.markdown(result, POLICY)
+        else:
+            text = evaluation.markdown(name, result, POLICY)
+        return text.rstrip("\n").splitlines()[2:]
 
     return render
-
-
-def hard_table(result: dict) -> list[str]:
-    from sim_hil import scene_eval  # numpy and the world: only when a table is rendered
-
-    return scene_eval.markdown(result, POLICY).rstrip("\n").splitlines()[2:]  # no planner line
 
 
 @dataclass(frozen=True)
@@ -132,7 +131,7 @@ MEASUREMENTS = (
                  "--workers", "2", "--out", "out/report/occlusion"), figures(), 5),
     Measurement("table-hard", "The hard suite: doors, corners, a narrow corridor both ways, a dense plaza",
                 (*SIM, "eval", "--table", "hard", "--episodes", "10", "--seed", "0", "--workers", "2",
-                 "--out", "out/report/hard"), hard_table, 12),
+                 "--out", "out/report/hard"), table("hard"), 12),
     Measurement("sil-crowd", "The main job: the process-level SIL, crowd, 3 robots, 30 s",
                 (*SIM, "run", "--scenario", "crowd", "--robots", "3", "--duration", "30", "--out",
                  "out/report/sil"),

@@ -350,11 +350,12 @@ def test_absurd_future_stale_and_ghost_reports_never_enter_the_plan(coordinator,
     assert status["rejected"]["by_reason"]["stamp_future"] == 1
 
 
-def test_a_recorded_run_holds_scans_poses_target_field_and_goals(tmp_path):
-    path = tmp_path / "run.mcap"
+def recorded_run(path, ros2_log=None) -> list:
+    """A coordinator recording to `path` (and `ros2_log`) while two robots report, until three plans for both;
+    everything closed. The plans r1 received."""
     fleet_log = FleetLog()
     writer = record(fleet_log, path)
-    c = RunningCoordinator(fleet_log=fleet_log)
+    c = RunningCoordinator(fleet_log=fleet_log, ros2_log=ros2_log)
     a, b = FakeRobot("r1", c.endpoint, (0.0, 1.0)), FakeRobot("r2", c.endpoint, (0.0, -1.0))
     try:
         assert wait_for(lambda: sum(set(p.robot_ids) == {"r1", "r2"} for p in a.plans_since(0)) >= 3)
@@ -363,7 +364,14 @@ def test_a_recorded_run_holds_scans_poses_target_field_and_goals(tmp_path):
         b.close()
         c.close()
         writer.close()
-    plans = {p.seq: p for p in a.plans_since(0)}
+        if ros2_log is not None:
+            ros2_log.close()
+    return a.plans_since(0)
+
+
+def test_a_recorded_run_holds_scans_poses_target_field_and_goals(tmp_path):
+    path = tmp_path / "run.mcap"
+    plans = {p.seq: p for p in recorded_run(path)}
     with path.open("rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
@@ -431,20 +439,8 @@ def test_a_ros2_recording_beside_the_foxglove_one_decodes_every_message_with_mca
     from fleet.recording import Ros2Log, ros2_path
 
     path = tmp_path / "run.mcap"
-    fleet_log, ros2_log = FleetLog(), Ros2Log(ros2_path(path))
-    writer = record(fleet_log, path)
-    c = RunningCoordinator(fleet_log=fleet_log, ros2_log=ros2_log)
-    a, b = FakeRobot("r1", c.endpoint, (0.0, 1.0)), FakeRobot("r2", c.endpoint, (0.0, -1.0))
-    try:
-        assert wait_for(lambda: sum(set(p.robot_ids) == {"r1", "r2"} for p in a.plans_since(0)) >= 3)
-    finally:
-        a.close()
-        b.close()
-        c.close()
-        writer.close()
-        ros2_log.close()
+    plans = {p.seq: p for p in recorded_run(path, Ros2Log(ros2_path(path)))}
     assert ros2_path(path) == tmp_path / "run.ros2.mcap" and path.exists()
-    plans = {p.seq: p for p in a.plans_since(0)}
     decoded: dict[str, list] = {}
     schemas: dict[str, str] = {}
     with ros2_path(path).open("rb") as f:  # iter_decoded_messages raises on a message it cannot decode
