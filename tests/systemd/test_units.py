@@ -150,13 +150,23 @@ MDWE_PROBE = textwrap.dedent("""
     z = open_session(ZenohSettings(listen=("tcp/127.0.0.1:0",)))
     z.put("sf/mdwe/probe", b"x")
     z.close()
+    # the daemons' own code paths: an onboard cycle over the shipped crowd replay (heading correction
+    # included) and coordinator plans for 3 and 30 robots
+    import onboard.daemon, fleet.daemon
+    from onboard.bench import run_replay
+    from onboard.replay import SHIPPED_REPLAY
+    from fleet.bench import bench_size
+    run_replay(SHIPPED_REPLAY, iterations=50, warmup=0)
+    bench_size(3, 2, 0)
+    bench_size(30, 2, 0)
     print("ok")
 """)
 
 
 def test_the_stack_runs_without_writable_executable_memory(tmp_path):
-    """MemoryDenyWriteExecute=yes would kill a JIT. The kernel's own PR_SET_MDWE (Linux >= 6.3) enforces the
-    same rule on a child that loads every native library the onboard daemon uses and exercises it."""
+    """MemoryDenyWriteExecute=yes would kill a JIT (numba: PermissionError at import; decision record 0008).
+    The kernel's own PR_SET_MDWE (Linux >= 6.3) enforces the same rule on a child that loads every native
+    library the daemons use, exercises them, and runs the onboard cycle and the coordinator's plan."""
     onnx = pytest.importorskip("onnx")
     from onnx import TensorProto, helper, numpy_helper
 
