@@ -28,7 +28,7 @@ SOAK_ARGS ?= --scenario crowd --robots 3 --duration 1800 --soak-warmup 300 --red
 soak: $(STAMP)
 	$(BIN)/follow-sim run $(SOAK_ARGS)
 
-# `make test`: everything but the tests marked long (about 5 min here); `make test-long` those (about 2 min);
+# `make test`: everything but the tests marked long (about 4 min here); `make test-long` those (about 4 min);
 # `make test-all` both in one run. CI (.ci/run) runs test, then test-long.
 test: $(STAMP)
 	$(BIN)/ruff check .

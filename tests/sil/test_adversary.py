@@ -105,7 +105,7 @@ def rejection_lines(log: str) -> Counter:
     return Counter(re.findall(r"message rejected reason=(\S+)", log))
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_a_hostile_peer_neither_steers_nor_stalls_the_fleet(tmp_path):
     cfg = SilConfig(scenario="crowd", robots=3, out=tmp_path, record_mcap=False, model="")
     with SilRun(cfg) as sil:

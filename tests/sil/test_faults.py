@@ -57,7 +57,7 @@ def by_kind(result: dict) -> dict[str, dict]:
     return {row["kind"]: row for row in result["faults"]}
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_lidar_unplugged_stalled_or_spewing_garbage_stops_the_wheels_and_recovers(tmp_path):
     result = run_with_faults(
         tmp_path, 3, 7.0, ["lidar-unplug@3:r0:1.5", "lidar-stall@3:r1:1.5", "lidar-garbage@3:r2:1.5"]
@@ -69,7 +69,7 @@ def test_lidar_unplugged_stalled_or_spewing_garbage_stops_the_wheels_and_recover
     assert result["clean_exit"], result["processes"]
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_motor_faults_stop_the_robot_name_the_fault_and_hold_until_release(tmp_path):
     result = run_with_faults(
         tmp_path,
@@ -96,7 +96,7 @@ def test_motor_faults_stop_the_robot_name_the_fault_and_hold_until_release(tmp_p
     assert result["clean_exit"], result["processes"]
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_coordinator_killed_robots_follow_locally_then_take_the_new_plan(tmp_path):
     def all_back_on_plan(sil) -> bool:
         restarts = [a.cleared for a in sil.fault_clock.applied if a.fault.kind == "coordinator-kill"]
@@ -113,7 +113,7 @@ def test_coordinator_killed_robots_follow_locally_then_take_the_new_plan(tmp_pat
     assert result["clean_exit"], result["processes"]
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_robot_killed_then_robot_joining_replans_for_n_minus_1_then_n_plus_1(tmp_path):
     def r3_planned(sil) -> bool:
         plan = sil.tap.latest_plan()
@@ -130,7 +130,7 @@ def test_robot_killed_then_robot_joining_replans_for_n_minus_1_then_n_plus_1(tmp
     assert result["clean_exit"], result["processes"]
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_zenoh_link_cut_robot_declared_lost_within_the_lease_and_rejoins(tmp_path):
     result = run_with_faults(tmp_path, 2, 9.0, ["link-cut@2:r1:3"])
     row = by_kind(result)["link-cut"]
@@ -139,7 +139,7 @@ def test_zenoh_link_cut_robot_declared_lost_within_the_lease_and_rejoins(tmp_pat
     assert result["clean_exit"], result["processes"]
 
 
-@pytest.mark.slow
+@pytest.mark.long
 def test_target_occluded_the_fleet_searches_around_its_estimate_and_reacquires(tmp_path):
     """The plan's robot positions keep a coasting track off the formation's robots; once a robot's track is
     LOST, tracks out of view leave the body on its spot to a new track
