@@ -8,7 +8,8 @@ The headline, `world_robot_steps_per_s`, is B x R robot-steps per wall-clock sec
 OnboardCore with the ONNX policy (the shipped one, else a random actor of the reference shape), the
 coordinator at `plan_rate_hz`. Beside it, where the wall time went: onboard cores, coordinator, and the rest
 (world, sensors, wire codec). The onboard share is every robot's `OnboardCore.sense` and `finish` plus the
-one batched policy run per step that the fast fleet makes for all robots (`OnboardCore.step` is those three).
+one batched policy run per step that the fast fleet makes for all robots (`OnboardCore.step` is those three),
+and its `correct_heading` (the scan match each robot runs once its command is out).
 """
 
 from __future__ import annotations
@@ -65,6 +66,7 @@ def fleet_bench(cfg: BenchConfig) -> dict:
     for core in ff.robots:
         core.sense = _timed(core.sense, onboard)
         core.finish = _timed(core.finish, onboard)
+        core.correct_heading = _timed(core.correct_heading, onboard)
     ff.policy.act_many = _timed(ff.policy.act_many, onboard)
     ff.fleet.step = _timed(ff.fleet.step, fleet)
     plans0 = ff.stats.plans

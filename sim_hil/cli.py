@@ -68,6 +68,8 @@ def _eval(args: argparse.Namespace) -> int:
     model = ev.resolve_model(args.planner, args.model)
     planner = f"ONNX policy {model}" if model else "dynamic-window (classical) planner"
     out = Path(args.out)
+    if args.workers is None:
+        args.workers = ev.default_workers()
     meta = {"episodes": args.episodes, "seed": args.seed, "planner": planner, "plan_rate_hz": args.plan_rate}
     if (args.table is None) == (not args.scenario):
         print("follow-sim eval: give --table or --scenario (one or more), not both", file=sys.stderr)
@@ -166,7 +168,8 @@ def add_eval(sub) -> None:
                    help="overall and --scenario: episode length, s (default: the scene's own)")
     p.add_argument("--hide-at", type=float, default=3.0, help="occlusion only: the hide begins, s")
     p.add_argument("--hide", type=float, default=5.0, help="occlusion only: how long the target is hidden, s")
-    p.add_argument("--workers", type=int, default=1, help="episodes run in a pool of this many processes")
+    p.add_argument("--workers", type=int, default=None,
+                   help="episodes run in a pool of this many processes (default: one per usable core)")
     p.add_argument("--out", default="out/eval", help="folder for JSON, markdown and PNG")
     p.set_defaults(func=_eval)
 

@@ -19,7 +19,8 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing
-from collections.abc import Callable, Iterable
+import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -115,22 +116,45 @@ def summarize(metrics: list[dict]) -> dict:
     }
 
 
-def run_pool(fn: Callable, items: list, workers: int, progress: Callable[[int], None] | None = None) -> list:
+def default_workers() -> int:
+    """The cores this process may run on: `follow-sim eval` runs that many episodes at once."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def run_pool(fn: Callable, items: list, workers: int, progress: Callable[[int], None] | None = None,
+             cost: Callable | None = None) -> list:
     """[fn(item) for item in items], in a pool of `workers` processes when more than one, in order;
-    `progress(1)` after each. `fn` must be picklable (a module-level function)."""
-    def done(results: Iterable) -> list:
+    `progress(1)` after each. `fn` must be picklable (a module-level function). `cost(item)`: its relative
+    run time; the pool starts the costliest first, so that no worker is left with a long one at the end
+    while the others idle."""
+    if workers <= 1 or len(items) <= 1:
         out = []
-        for r in results:
+        for r in map(fn, items):
             out.append(r)
             if progress is not None:
                 progress(1)
         return out
+    order = sorted(range(len(items)), key=lambda i: -cost(items[i])) if cost else list(range(len(items)))
+    out = [None] * len(items)
+    # spawn: no fork of a parent that may hold onnxruntime/numba threads; one item at a time (chunksize 1)
+    # so that a worker takes the next as soon as it is free
+    with multiprocessing.get_context("spawn").Pool(min(workers, len(items))) as pool:
+        for i, r in pool.imap_unordered(_indexed, [(fn, i, items[i]) for i in order]):
+            out[i] = r
+            if progress is not None:
+                progress(1)
+    return out
 
-    if workers <= 1:
-        return done(map(fn, items))
-    # spawn: no fork of a parent that may hold onnxruntime/numba threads
-    with multiprocessing.get_context("spawn").Pool(workers) as pool:
-        return done(pool.imap(fn, items))
+
+def _indexed(job: tuple) -> tuple:
+    fn, i, item = job
+    return i, fn(item)
+
+
+def episode_cost(ep: Episode) -> float:
+    """An episode's relative run time: its duration times (robots + 1), for per step each robot's core costs
+    about as much as the world and the coordinator together."""
+    return ep.duration * (1 + ep.robots)
 
 
 def _episodes(cells: dict[tuple[str, str], tuple[str, str, int, float]], n: int, seed: int, model_path: str,
@@ -161,7 +185,7 @@ def evaluate_cells(cells, episodes: int, seed: int, model_path: str = "", plan_r
                    workers: int = 1, out: Path | None = None,
                    progress: Callable[[int], None] | None = None) -> dict[tuple[str, str], dict]:
     eps = _episodes(cells, episodes, seed, model_path, plan_rate_hz, out)
-    results = run_pool(run_episode, eps, workers, progress)
+    results = run_pool(run_episode, eps, workers, progress, episode_cost)
     return {key: summarize(results[i * episodes:(i + 1) * episodes]) for i, key in enumerate(cells)}
 
 

@@ -30,7 +30,7 @@ import numpy as np
 from msgs.messages import WheelState
 from sim_hil.world.crowd import SocialForceParams, social_force_step
 from sim_hil.world.geometry import StaticMap, segment_hits_circles, segments_cross
-from sim_hil.world.kinematics import integrate_arc, limit_velocity, wheel_speeds
+from sim_hil.world.kinematics import drive
 from sim_hil.world.movers import MoverParams, mover_step
 from sim_hil.world.raycast import scan_batch
 from sim_hil.world.routing import Router, follow_routes, line_clear
@@ -336,11 +336,10 @@ class BatchWorld:
         """Advance every world by dt under commands (B, R, 2) of (v, w)."""
         spec, dt = self.robot_spec, self.dt
         commands = np.asarray(commands, dtype=np.float64).reshape(self.n_worlds, self.n_robots, 2)
-        vel = limit_velocity(
-            commands, self.robot_velocities, spec.v_max, spec.w_max, spec.a_max, spec.alpha_max, dt
-        )
         old_poses = self.robot_poses
-        poses = integrate_arc(old_poses, vel, dt)
+        vel, poses = drive(
+            commands, self.robot_velocities, old_poses, spec.v_max, spec.w_max, spec.a_max, spec.alpha_max, dt
+        )
         self._step_movers()
         # Robots against the people where they stood, then the people: a robot whose motion ends inside a
         # person drove into them and is reported; one put back stands where it was clear of everybody; the
@@ -366,15 +365,15 @@ class BatchWorld:
     def _step_encoders(self, vel: np.ndarray) -> None:
         """Wheels turn by the ground travel over their true radius, plus slip; speeds carry white noise."""
         enc, spec = self.robot_spec.encoders, self.robot_spec
-        nominal = wheel_speeds(vel, spec.wheel_radius, spec.track_width) * self.dt / self._wheel_scale
         # per world the slip, then the noise: one draw of both (a normal draw continues where the last ended)
-        draws = np.empty((self.n_worlds, 2) + nominal.shape[1:])
+        draws = np.empty((self.n_worlds, 2, self.n_robots, 2))
         for b, r in enumerate(self._rng_enc):
             r.standard_normal(out=draws[b])
-        slip, noise = draws[:, 0], draws[:, 1]
-        turned = nominal * (1.0 + enc.slip_std * slip)
-        self.wheel_positions += turned
-        self.wheel_velocities = turned / self.dt + enc.noise_std * noise
+        speeds = np.empty_like(self.wheel_velocities)
+        _encoders_kernel(np.ascontiguousarray(vel), self._wheel_scale, draws, float(spec.wheel_radius),
+                         float(spec.track_width), self.dt, float(enc.slip_std), float(enc.noise_std),
+                         self.wheel_positions, speeds)
+        self.wheel_velocities = speeds
 
     def _step_movers(self) -> None:
         if not self.mover_radius.shape[1]:
@@ -423,16 +422,12 @@ class BatchWorld:
         return steer
 
     def _step_crowd(self, robot_poses: np.ndarray) -> None:
-        movers = np.concatenate([self.mover_pos, self.mover_radius[..., None]], -1)
-        bodies = np.concatenate(
-            [
-                np.concatenate(
-                    [robot_poses[..., :2], np.full(robot_poses.shape[:2] + (1,), self.robot_spec.radius)], -1
-                ),
-                movers,
-            ],
-            axis=1,
-        )
+        R = robot_poses.shape[1]
+        bodies = np.empty((self.n_worlds, R + self.mover_pos.shape[1], 3))  # the robots, then the movers
+        bodies[:, :R, :2] = robot_poses[..., :2]
+        bodies[:, :R, 2] = self.robot_spec.radius
+        bodies[:, R:, :2] = self.mover_pos
+        bodies[:, R:, 2] = self.mover_radius
         pos, vel = social_force_step(
             self.agent_pos,
             self.agent_vel,
@@ -450,11 +445,10 @@ class BatchWorld:
         self.target_heading = np.where(
             speed > 1e-3, np.arctan2(vel[:, 0, 1], vel[:, 0, 0]), self.target_heading
         )
-        self.agent_goal_age += self.dt
-        reached = (np.linalg.norm(self.agent_goal - pos, axis=-1) < GOAL_REACHED) & (self.agent_radius > 0)
-        stuck = (self.agent_goal_age > STUCK_TIME) & (self.agent_radius > 0)
-        stuck[:, 0] = False  # the target keeps its route
-        for b, a in zip(*np.nonzero(reached | stuck), strict=True):
+        due = np.empty(self.agent_radius.shape, dtype=bool)
+        _goals_due_kernel(pos, self.agent_goal, self.agent_radius, self.agent_goal_age, self.dt, GOAL_REACHED,
+                          STUCK_TIME, due)
+        for b, a in zip(*np.nonzero(due), strict=True):
             self._next_goal(int(b), int(a))
 
     def _next_goal(self, b: int, a: int) -> None:
@@ -502,26 +496,22 @@ class BatchWorld:
     def sensor_poses(self) -> np.ndarray:
         """(B, R, 3) lidar poses in the world frame: robot pose composed with the mount."""
         m = self.robot_spec.lidar.mount
-        x, y, th = self.robot_poses[..., 0], self.robot_poses[..., 1], self.robot_poses[..., 2]
-        c, s = np.cos(th), np.sin(th)
-        return np.stack([x + c * m.x - s * m.y, y + s * m.x + c * m.y, th + m.theta], axis=-1)
+        out = np.empty(self.robot_poses.shape)
+        poses = np.ascontiguousarray(self.robot_poses)
+        _sensor_poses_kernel(poses, float(m.x), float(m.y), float(m.theta), out)
+        return out
 
     def body_circles(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Everything a lidar sees as a circle: (B, C, 3) circles, (B,) counts, (B, C) owning robot or -1."""
         B, R = self.n_worlds, self.n_robots
-        robots = np.concatenate([self.robot_poses[..., :2], np.full((B, R, 1), self.robot_spec.radius)], -1)
-        circles = np.concatenate(
-            [
-                self.pillars,
-                np.concatenate([self.agent_pos, self.agent_radius[..., None]], -1),
-                np.concatenate([self.mover_pos, self.mover_radius[..., None]], -1),
-                robots,
-            ],
-            axis=1,
-        )
+        C = self.pillars.shape[1] + self.agent_pos.shape[1] + self.mover_pos.shape[1] + R
+        circles = np.empty((B, C, 3))
+        _body_circles_kernel(self.pillars, self.agent_pos, self.agent_radius, self.mover_pos,
+                             self.mover_radius, np.ascontiguousarray(self.robot_poses),
+                             float(self.robot_spec.radius), circles)
         owner = np.full(circles.shape[:2], -1, dtype=np.int64)
         owner[:, -R:] = np.arange(R)
-        return circles, np.full(B, circles.shape[1], dtype=np.int64), owner
+        return circles, np.full(B, C, dtype=np.int64), owner
 
     def scan_ranges(self) -> np.ndarray:
         """(B, R, beams) float32 ranges at the current time, inf = no return; noise and dropouts included.
@@ -560,8 +550,11 @@ class BatchWorld:
         for b, rng in enumerate(self._rng_lidar):
             rng.standard_normal(dtype=np.float32, out=noise[b])
             rng.random(dtype=np.float32, out=uniform[b])
-        noisy = ranges + np.float32(lidar.noise_std) * noise
-        noisy[(uniform < lidar.dropout_prob) | (noisy < lidar.range_min) | (noisy > lidar.range_max)] = np.inf
+        noisy = np.empty_like(ranges)
+        # float32 thresholds: numpy compares a float32 array with a Python float in float32 (NEP 50)
+        f32 = np.float32
+        _lidar_noise_kernel(ranges, noise, uniform, f32(lidar.noise_std), f32(lidar.dropout_prob),
+                            f32(lidar.range_min), f32(lidar.range_max), noisy)
         self._scan_cache = (ranges, noisy)
         return self._scan_cache
 
@@ -724,6 +717,69 @@ def _collisions_kernel(xy, r, static, agent_pos, agent_radius, mover_pos, mover_
                     break
             dx, dy = x - agent_pos[b, 0, 0], y - agent_pos[b, 0, 1]
             kinds[b, i, 3] = math.sqrt((0.0 + dx * dx) + dy * dy) < r + agent_radius[b, 0]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _sensor_poses_kernel(poses, mx, my, mtheta, out):
+    for b in range(poses.shape[0]):
+        for i in range(poses.shape[1]):
+            x, y, th = poses[b, i, 0], poses[b, i, 1], poses[b, i, 2]
+            c, s = math.cos(th), math.sin(th)
+            out[b, i, 0], out[b, i, 1], out[b, i, 2] = x + c * mx - s * my, y + s * mx + c * my, th + mtheta
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _body_circles_kernel(pillars, agent_pos, agent_radius, mover_pos, mover_radius, robot_poses, robot_radius,
+                         out):
+    """out (B, C, 3): the pillars, the walkers (target first), the movers, then the robots."""
+    n_pillars, n_agents, n_movers = pillars.shape[1], agent_pos.shape[1], mover_pos.shape[1]
+    walkers, movers, robots = n_pillars, n_pillars + n_agents, n_pillars + n_agents + n_movers
+    for b in range(out.shape[0]):
+        out[b, :walkers] = pillars[b]
+        out[b, walkers:movers, :2] = agent_pos[b]
+        out[b, walkers:movers, 2] = agent_radius[b]
+        out[b, movers:robots, :2] = mover_pos[b]
+        out[b, movers:robots, 2] = mover_radius[b]
+        out[b, robots:, :2] = robot_poses[b, :, :2]
+        out[b, robots:, 2] = robot_radius
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _lidar_noise_kernel(ranges, noise, uniform, noise_std, dropout_prob, range_min, range_max, out):
+    """out = ranges + noise_std * noise, inf where dropped (uniform < dropout_prob) or out of range; float32
+    throughout, as the array expressions. All four arrays C-contiguous: `ravel` must give views."""
+    flat_r, flat_n, flat_u, flat_o = ranges.ravel(), noise.ravel(), uniform.ravel(), out.ravel()
+    for k in range(flat_r.size):
+        r = flat_r[k] + noise_std * flat_n[k]
+        flat_o[k] = np.inf if (flat_u[k] < dropout_prob) | (r < range_min) | (r > range_max) else r
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _goals_due_kernel(pos, goal, radius, goal_age, dt, reached, stuck_time, due):
+    """Every walker's goal ages by dt; due (B, A): it reached its goal, or a pedestrian (not the target,
+    which keeps its route) had it longer than `stuck_time`."""
+    for b in range(pos.shape[0]):
+        for a in range(pos.shape[1]):
+            goal_age[b, a] += dt
+            dx, dy = goal[b, a, 0] - pos[b, a, 0], goal[b, a, 1] - pos[b, a, 1]
+            near = math.sqrt(dx * dx + dy * dy) < reached
+            due[b, a] = radius[b, a] > 0 and (near or (a > 0 and goal_age[b, a] > stuck_time))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _encoders_kernel(vel, scale, draws, wheel_radius, track_width, dt, slip_std, noise_std, positions,
+                     speeds):
+    """`kinematics.wheel_speeds(vel) * dt / scale` turned with slip (draws[:, 0]) into `positions`, and the
+    speeds they measure with noise (draws[:, 1]), operation for operation as the array expressions."""
+    half_track = 0.5 * track_width
+    for b in range(vel.shape[0]):
+        for i in range(vel.shape[1]):
+            v, w = vel[b, i, 0], vel[b, i, 1]
+            left, right = (v - half_track * w) / wheel_radius, (v + half_track * w) / wheel_radius
+            for k, wheel in ((0, left), (1, right)):
+                turned = wheel * dt / scale[b, i, k] * (1.0 + slip_std * draws[b, 0, i, k])
+                positions[b, i, k] += turned
+                speeds[b, i, k] = turned / dt + noise_std * draws[b, 1, i, k]
 
 
 def _clear(m, pos: np.ndarray, radius: float, placed: list) -> bool:
