@@ -4,9 +4,12 @@
   follow-train resume RUN_DIR [--total-steps N]
   follow-train export RUN_DIR/checkpoint.pt --out policy.onnx [--evaluation eval.json]
   follow-train evaluate --episodes 50 --seed 20000 [--planner policy|classical] [--model PATH]
+                        [--compare classical]
 
 `evaluate` prints {"passing": {...}, "crossing": {...}, "random": {...}} as JSON on its last line, each with
 success_rate, avg_time_s (successful episodes), collisions (episodes ending in one), timeouts and episodes.
+With `--compare classical` the policy and the dynamic-window planner run the same episodes (the same seeds)
+and each scene holds both: {"passing": {"policy": {...}, "classical": {...}}, ...}.
 """
 
 from __future__ import annotations
@@ -82,12 +85,22 @@ def _evaluate(args) -> int:
     from sim_hil.local_eval import LOCAL_SCENES, ClassicalPlanner, OnnxPlanner, evaluate_local
     from sim_hil.scenarios import load_scenario
 
+    if args.compare and args.planner != "policy":
+        print("follow-train evaluate: --compare runs the policy beside the classical planner; "
+              "leave --planner out", file=sys.stderr)
+        return 2
     spec = ObservationSpec()
-    planner = ClassicalPlanner() if args.planner == "classical" else OnnxPlanner(args.model, spec)
+    names = ("policy", "classical") if args.compare else (args.planner,)
+    results = {}
     total = sum(load_scenario(n).steps for n in LOCAL_SCENES)  # at most; all episodes of a scene run together
-    with tqdm(total=total, desc=f"evaluate {args.planner}", unit="step", file=sys.stderr) as bar:
-        result = evaluate_local(planner, args.episodes, args.seed, spec, progress=bar.update)
-    print(json.dumps(result))
+    for name in names:
+        planner = ClassicalPlanner() if name == "classical" else OnnxPlanner(args.model, spec)
+        with tqdm(total=total, desc=f"evaluate {name}", unit="step", file=sys.stderr) as bar:
+            results[name] = evaluate_local(planner, args.episodes, args.seed, spec, progress=bar.update)
+    if args.compare:
+        print(json.dumps({scene: {name: results[name][scene] for name in names} for scene in LOCAL_SCENES}))
+    else:
+        print(json.dumps(results[args.planner]))
     return 0
 
 
@@ -116,6 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--seed", type=int, default=20_000)
     v.add_argument("--planner", choices=("policy", "classical"), default="policy")
     v.add_argument("--model", default=str(SHIPPED_MODEL))
+    v.add_argument("--compare", choices=("classical",),
+                   help="also run the classical planner on the same episodes; both in the JSON")
     v.set_defaults(fn=_evaluate)
     return p
 
