@@ -266,6 +266,16 @@ class Wiretap:
             sub.close()
 
 
+def _warm_up(scenario: Scenario, robots: int) -> None:
+    """Numba compiles the world's kernels on first use, seconds each while its cache is cold (a fresh
+    checkout's first run): do it on a throwaway world of the same scene before any process starts its
+    clock, so the harness never stalls the emulated devices."""
+    world = World(scenario, seed=0, n_robots=robots)
+    world.step(np.zeros((robots, 2)))
+    world.scan_ranges()
+    world.scan_ranges_target_behind_wall()
+
+
 class SilRun:
     def __init__(self, cfg: SilConfig) -> None:
         self.cfg = cfg
@@ -274,6 +284,7 @@ class SilRun:
         joins = [f.robot for f in cfg.faults if f.kind == "robot-join"]
         n = (cfg.robots if cfg.robots is not None else len(sc.robots)) + len(joins)
         self.world = World(self.scenario, seed=cfg.seed, n_robots=n)
+        _warm_up(self.scenario, n)
         self.ids = [f"r{i}" for i in range(self.world.n_robots)]
         # Robots that join mid-run stand powered off in the world (last in the list) until their join.
         self.dormant = set(self.ids[len(self.ids) - len(joins):]) if joins else set()
