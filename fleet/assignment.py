@@ -147,17 +147,24 @@ class _Paths:
         free = np.abs(2.0 * ((qx[s, None] - qx) * from_x[0] + (qy[s, None] - qy) * from_y[0])) <= self.tol
         self.free[s] = free
         self.free[:, s] = free.T
-        both = self.own[s, None] + self.own  # own[s] + own[j] = own[j] + own[s] exactly
-        mine_to = self.dist[s[:, None], self.col]  # s to j's point
-        to_mine = self.dist[:, self.col[s]].T  # j to s's point
-        as_first = np.where(cross, both - mine_to - to_mine, -np.inf)  # pair (s, j), s < j
-        as_second = np.where(cross, both - to_mine - mine_to, -np.inf)  # pair (j, s), j < s
+        own, dist, col = self.own, self.dist, self.col
         if len(s) == len(self.gain):  # every row: the pairs i < j, -inf below the diagonal
+            both = own[s, None] + own  # own[s] + own[j] = own[j] + own[s] exactly
+            as_first = both - dist[s[:, None], col] - dist[:, col[s]].T  # pair (s, j), s < j
             self.gain = np.where(np.triu(cross, k=1), as_first, -np.inf)
             return
-        for k, i in enumerate(s):  # the table holds pairs i < j only; below the diagonal stays -inf
-            self.gain[i, i + 1:] = as_first[k, i + 1:]
-            self.gain[:i, i] = as_second[k, :i]
+        # Two rows: few of their pairs cross, so their gains are worked out one by one (float64 scalars, the
+        # same operations as the table's) after the rows are cleared. The table holds pairs i < j only.
+        for i in s:
+            self.gain[i, i + 1:] = -np.inf
+            self.gain[:i, i] = -np.inf
+        for k, j in zip(*np.nonzero(cross), strict=True):
+            i = s[k]
+            mine_to, to_mine = dist[i, col[j]], dist[j, col[i]]  # i to j's point, j to i's point
+            if i < j:
+                self.gain[i, j] = own[i] + own[j] - mine_to - to_mine
+            else:
+                self.gain[j, i] = own[i] + own[j] - to_mine - mine_to
 
     def free_uncrossing_swap(self) -> tuple[int, int] | None:
         """The free pair (a < b) whose swap leaves the fewest crossings, if fewer than now; None if there is
