@@ -138,6 +138,12 @@ MEASUREMENTS = (
                 figures(("following_score", "avg_obstacle_distance_m", "collisions", "cpu_cores",
                          "command_gap_max_s", "motor_faults", "rearms", "late_steps", "max_lateness_s")),
                 1.5),
+    Measurement("sil-hard", "The process-level SIL on a hard scene: two rooms and a 1 m door, 3 robots, 60 s",
+                (*SIM, "run", "--scenario", "sim_hil/scenarios/hard/rooms.toml", "--robots", "3",
+                 "--duration", "60", "--no-record", "--out", "out/report/sil"),
+                figures(("following_score", "avg_obstacle_distance_m", "collisions", "clean_exit",
+                         "cpu_cores", "motor_faults", "rearms")),
+                1.5),
     *(Measurement(f"faults-{name}", f"SIL faults (docs/faults.md): {title}",
                   (*SIM, "run", "--scenario", "crowd", "--robots", robots, "--duration", duration,
                    "--no-record", "--out", "out/report/faults", *args), figures(keys), 0.7)
