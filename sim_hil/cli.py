@@ -188,6 +188,44 @@ def _record_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _diagnose(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from msgs.errors import ConfigError
+    from sim_hil import evaluation as ev
+    from sim_hil.diagnose import diagnose
+    from sim_hil.scenarios import load_scenario
+
+    if args.method not in ev.OVERALL_METHODS:
+        print(f"follow-sim diagnose: --method is one of {', '.join(ev.OVERALL_METHODS)}", file=sys.stderr)
+        return 2
+    try:
+        load_scenario(args.scenario)
+    except ConfigError as exc:  # and ScenarioError: the loader's error names the file and key
+        print(f"follow-sim diagnose: {exc}", file=sys.stderr)
+        return 2
+    model = ev.resolve_model(args.planner, args.model)
+    with tqdm(total=args.episodes, desc=f"diagnose {args.method}", unit="episode", file=sys.stderr) as bar:
+        result = diagnose(args.scenario, args.method, args.episodes, args.seed, model, args.wrong,
+                          progress=bar.update)
+    print(json.dumps(result))
+    return 0
+
+
+def add_diagnose(sub) -> None:
+    p = sub.add_parser("diagnose", help="why the team stopped following: each lost step's cause over "
+                                        "fast-fleet episodes (sim_hil.diagnose); JSON on the last line")
+    p.add_argument("--scenario", required=True, help="a shipped scenario name or a scenario TOML")
+    p.add_argument("--method", default="ours", help="single, fixed or ours")
+    p.add_argument("--episodes", type=int, default=5)
+    p.add_argument("--seed", type=int, default=0, help="episode k runs with seed + k, as in eval")
+    p.add_argument("--wrong", type=float, default=1.0,
+                   help="an estimate this far from the true target is someone else's, m")
+    p.add_argument("--planner", choices=("auto", "policy", "classical"), default="auto")
+    p.add_argument("--model", default=None, help="ONNX policy (default: models/shipped/policy.onnx)")
+    p.set_defaults(func=_diagnose)
+
+
 def add_record_replay(sub) -> None:
     p = sub.add_parser("record-replay", help="one robot's inputs from a fast-fleet run, for follow-onboard "
                                              "bench --replay (onboard.replay)")
@@ -351,6 +389,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_eval(sub)
     add_run(sub)
     add_record_replay(sub)
+    add_diagnose(sub)
     add_bench_compare(sub)
     add_bench_estop(sub)
     add_report(sub)
