@@ -194,20 +194,26 @@ def _diagnose(args: argparse.Namespace) -> int:
     from msgs.errors import ConfigError
     from sim_hil import evaluation as ev
     from sim_hil.diagnose import diagnose
-    from sim_hil.scenarios import load_scenario
+    from sim_hil.scene_eval import hard_scenes, load_scenes
 
     if args.method not in ev.OVERALL_METHODS:
         print(f"follow-sim diagnose: --method is one of {', '.join(ev.OVERALL_METHODS)}", file=sys.stderr)
         return 2
+    if bool(args.scenario) == args.hard:
+        print("follow-sim diagnose: give --scenario (one or more) or --hard", file=sys.stderr)
+        return 2
     try:
-        load_scenario(args.scenario)
+        scenes = hard_scenes() if args.hard else load_scenes(args.scenario)
     except ConfigError as exc:  # and ScenarioError: the loader's error names the file and key
         print(f"follow-sim diagnose: {exc}", file=sys.stderr)
         return 2
     model = ev.resolve_model(args.planner, args.model)
-    with tqdm(total=args.episodes, desc=f"diagnose {args.method}", unit="episode", file=sys.stderr) as bar:
-        result = diagnose(args.scenario, args.method, args.episodes, args.seed, model, args.wrong,
-                          progress=bar.update)
+    result = {}
+    with tqdm(total=args.episodes * len(scenes), desc=f"diagnose {args.method}", unit="episode",
+              file=sys.stderr) as bar:
+        for name, ref in scenes.items():
+            result[name] = diagnose(ref, args.method, args.episodes, args.seed, model, args.wrong,
+                                    progress=bar.update)
     print(json.dumps(result))
     return 0
 
@@ -215,7 +221,9 @@ def _diagnose(args: argparse.Namespace) -> int:
 def add_diagnose(sub) -> None:
     p = sub.add_parser("diagnose", help="why the team stopped following: each lost step's cause over "
                                         "fast-fleet episodes (sim_hil.diagnose); JSON on the last line")
-    p.add_argument("--scenario", required=True, help="a shipped scenario name or a scenario TOML")
+    p.add_argument("--scenario", action="append", default=[],
+                   help="a shipped scenario name or a scenario TOML (repeatable)")
+    p.add_argument("--hard", action="store_true", help="the hard suite (sim_hil/scenarios/hard)")
     p.add_argument("--method", default="ours", help="single, fixed or ours")
     p.add_argument("--episodes", type=int, default=5)
     p.add_argument("--seed", type=int, default=0, help="episode k runs with seed + k, as in eval")

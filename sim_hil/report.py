@@ -132,6 +132,10 @@ MEASUREMENTS = (
     Measurement("table-hard", "The hard suite: doors, corners, a narrow corridor both ways, a dense plaza",
                 (*SIM, "eval", "--table", "hard", "--episodes", "10", "--seed", "0", "--workers", "2",
                  "--out", "out/report/hard"), table("hard"), 12),
+    Measurement("diagnose-hard", "The hard suite, ours: why the team stopped following (follow-sim diagnose)",
+                (*SIM, "diagnose", "--hard", "--episodes", "10", "--seed", "0"),
+                figures(tuple(f"{s}.{k}" for s in ("corner", "narrow", "plaza", "rooms")
+                              for k in ("mean", "wrong_estimate_runs_began"))), 6),
     Measurement("sil-crowd", "The main job: the process-level SIL, crowd, 3 robots, 30 s",
                 (*SIM, "run", "--scenario", "crowd", "--robots", "3", "--duration", "30", "--out",
                  "out/report/sil"),

@@ -30,11 +30,13 @@ def test_a_bad_scene_or_method_exits_2_before_any_episode(tmp_path, capsys):
     assert "duration" in capsys.readouterr().err
     assert main(["diagnose", "--scenario", "crowd", "--method", "best"]) == 2
     assert "--method" in capsys.readouterr().err
+    assert main(["diagnose", "--scenario", "crowd", "--hard"]) == 2
+    assert "--hard" in capsys.readouterr().err
 
 
 def test_the_cli_prints_the_mean_and_each_episode_as_json(capsys):
     assert main(["diagnose", "--scenario", "corridor", "--episodes", "1", "--seed", "5"]) == 0
-    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["corridor"]
     assert result["scene"] == "corridor" and result["episodes"] == 1
     assert set(result["mean"]) == {"following_score", *CAUSES}
     assert len(result["per_episode"]) == 1 and result["per_episode"][0]["seed"] == 5
