@@ -1,12 +1,15 @@
 """`follow-sim bench-compare --base REV` (`make bench-compare BASE=REV`): speed as ratios against a base
 commit, side by side in one run.
 
-The base is checked out into a temporary git worktree. The same benchmark commands then run there and here
-alternately, `--rounds` times each, with this venv's Python (each checkout's own packages come first on its
-path): `follow-onboard bench`, `follow-fleet bench --sizes 10 100`, `follow-sim bench`, and here also
-`follow-onboard bench --replay shipped`. The last line is the JSON of the ratios of the medians over rounds:
-a speedup is base time / head time, a gain head rate / base rate, and `replay_over_synthetic_p50` is the
-crowd replay's cycle p50 over the synthetic bench's cycle p50 at head (both with the heading correction).
+The base is checked out into a temporary git worktree. The same benchmark commands then run there and here,
+`--rounds` times each, with this venv's Python (each checkout's own packages come first on its path):
+`follow-onboard bench`, `follow-fleet bench --sizes 10 100`, `follow-sim bench`, and here also
+`follow-onboard bench --replay shipped` right after its synthetic run. Each command runs on both sides back
+to back, the side that goes first alternating by round: the machine's speed drifts over minutes, so the two
+sides of a ratio are measured as close together as they can be. The last line is the JSON of the ratios of
+the medians over rounds: a speedup is base time / head time, a gain head rate / base rate, and
+`replay_over_synthetic_p50` is the crowd replay's cycle p50 over the synthetic bench's cycle p50 at head
+(both with the heading correction).
 """
 
 from __future__ import annotations
@@ -54,12 +57,16 @@ def compare(base: str, rounds: int = 3, log=lambda text: print(text, file=sys.st
             synthetic: list[float] = []
             for k in range(rounds):
                 log(f"round {k + 1}/{rounds}")
-                for name, cwd in (("base", tree), ("head", ROOT)):
-                    results = {key: _run(cwd, argv, log) for key, argv in COMMANDS.items()}
-                    runs[name].append(_figures(results["onboard"], results["fleet"], results["sim"]))
-                    if name == "head":
-                        synthetic.append(results["onboard"]["cycle_ms_p50"])
-                        replay.append(_run(cwd, REPLAY, log)["cycle_ms_p50"])
+                sides = (("base", tree), ("head", ROOT))[:: 1 if k % 2 == 0 else -1]
+                results: dict[str, dict[str, dict]] = {"base": {}, "head": {}}
+                for key, argv in COMMANDS.items():
+                    for name, cwd in sides:
+                        results[name][key] = _run(cwd, argv, log)
+                        if name == "head" and key == "onboard":
+                            synthetic.append(results[name][key]["cycle_ms_p50"])
+                            replay.append(_run(cwd, REPLAY, log)["cycle_ms_p50"])
+                for name, r in results.items():
+                    runs[name].append(_figures(r["onboard"], r["fleet"], r["sim"]))
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
                            capture_output=True)
