@@ -17,7 +17,7 @@ import zenoh
 
 from msgs.geometry import Pose2D
 from ros2face import graph, messages
-from ros2face.node import Courier, Ros2Node
+from ros2face.node import Face, Ros2Node
 from ros2face.settings import Ros2Settings
 
 NODE_NAME = "follow_fleet"
@@ -46,24 +46,13 @@ def map_origin(target: Pose2D, half: float) -> Pose2D:
     return target.compose(Pose2D(-half, -half, 0.0))
 
 
-class CoordinatorFace:
+class CoordinatorFace(Face[PlanState]):
     def __init__(self, session: zenoh.Session, settings: Ros2Settings) -> None:
-        self.node = Ros2Node(session, settings.domain_id, settings.namespace or DEFAULT_NAMESPACE, NODE_NAME)
-        types = {"target": "geometry_msgs/msg/PoseStamped", "goals": "geometry_msgs/msg/PoseArray",
-                 "map": "nav_msgs/msg/OccupancyGrid"}
-        qos = {"map": graph.QoS(depth=1)}
-        self.publishers = {}
-        for name, ros_type in types.items():
-            t = messages.ros_type(ros_type)
-            self.publishers[name] = self.node.advertise(name, t.name, t.hash,
-                                                        qos.get(name, graph.DEFAULT_QOS))
-        self._courier: Courier[PlanState] = Courier(self._publish, "ros2-face")
-
-    def hand(self, state: PlanState) -> None:
-        self._courier.hand(state)
-
-    def counts(self) -> dict[str, object]:
-        return self._courier.counts()
+        node = Ros2Node(session, settings.domain_id, settings.namespace or DEFAULT_NAMESPACE, NODE_NAME)
+        types = {name: messages.ros_type(t) for name, t in (
+            ("target", "geometry_msgs/msg/PoseStamped"), ("goals", "geometry_msgs/msg/PoseArray"),
+            ("map", "nav_msgs/msg/OccupancyGrid"))}
+        super().__init__(node, node.advertise_all(types, {"map": graph.QoS(depth=1)}))
 
     def _publish(self, s: PlanState) -> None:
         pubs = self.publishers
@@ -73,7 +62,3 @@ class CoordinatorFace:
         grid = messages.occupancy_grid(s.stamp, FLEET_FRAME, map_origin(s.target, s.half), s.resolution,
                                        s.occupancy)
         pubs["map"].publish(messages.cdr(grid))
-
-    def close(self) -> None:
-        self._courier.close()
-        self.node.close()

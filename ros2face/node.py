@@ -7,7 +7,8 @@ priority DATA_LOW and are dropped, never queued, under congestion.
 
 `Courier` keeps the face off a control loop: `hand(item)` stores the newest item in a one-slot box and
 returns; its thread builds, serializes and publishes. An item not yet taken when the next arrives is
-dropped (counted): ROS 2 viewers want the newest state, and the loop never waits on them.
+dropped (counted): ROS 2 viewers want the newest state, and the loop never waits on them. `Face` is a node
+with its publishers and a courier that runs the subclass's `_publish` (the robot's and the coordinator's).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any, Generic, TypeVar
 
 import zenoh
@@ -106,6 +107,13 @@ class Ros2Node:
         self._endpoints.append(pub)
         return pub
 
+    def advertise_all(self, types: Mapping[str, Any],
+                      qos: Mapping[str, graph.QoS]) -> dict[str, Ros2Publisher]:
+        """A publisher per topic of `types` (topic -> a type with `name` and `hash`: messages.ros_type), with
+        its QoS from `qos` (default graph.DEFAULT_QOS)."""
+        return {topic: self.advertise(topic, t.name, t.hash, qos.get(topic, graph.DEFAULT_QOS))
+                for topic, t in types.items()}
+
     def subscribe(self, topic: str, ros_type: str, type_hash: str, qos: graph.QoS,
                   on_sample: Callable[[str, bytes, bytes | None], None]) -> Ros2Subscription:
         sub = Ros2Subscription(self.session, self.name, self._entity_id(), self.topic(topic), ros_type,
@@ -181,3 +189,27 @@ class Courier(Generic[T]):
                     self.done += 1
                 else:
                     self.errors += 1
+
+
+class Face(Generic[T]):
+    """A node, its `publishers` and a courier that runs `_publish(state)` on its own thread for the newest
+    state handed over."""
+
+    def __init__(self, node: Ros2Node, publishers: dict[str, Ros2Publisher]) -> None:
+        self.node, self.publishers = node, publishers
+        self._courier: Courier[T] = Courier(self._publish, "ros2-face")
+
+    def hand(self, state: T) -> None:
+        """From the loop: returns at once."""
+        self._courier.hand(state)
+
+    def counts(self) -> dict[str, Any]:
+        return self._courier.counts()
+
+    def _publish(self, state: T) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """The courier first (it publishes through the node), then the node's endpoints and token."""
+        self._courier.close()
+        self.node.close()

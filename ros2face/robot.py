@@ -19,7 +19,7 @@ import zenoh
 from msgs.geometry import Pose2D
 from msgs.messages import LaserScan
 from ros2face import graph, messages
-from ros2face.node import Courier, Ros2Node
+from ros2face.node import Face, Ros2Node
 from ros2face.settings import RobotRos2Settings
 from ros2face.target_input import TYPE as TARGET_TYPE
 from ros2face.target_input import TargetInput
@@ -45,31 +45,22 @@ def namespace(settings: RobotRos2Settings, robot_id: str) -> str:
     return settings.namespace or f"/{robot_id}"
 
 
-class RobotFace:
+class RobotFace(Face[RobotState]):
     def __init__(self, session: zenoh.Session, settings: RobotRos2Settings, robot_id: str, mount: Pose2D,
                  target: TargetInput | None = None) -> None:
         self.settings = settings
         self.mount = mount
-        self.node = Ros2Node(session, settings.domain_id, namespace(settings, robot_id), NODE_NAME)
+        node = Ros2Node(session, settings.domain_id, namespace(settings, robot_id), NODE_NAME)
         cmd_type = "geometry_msgs/msg/TwistStamped" if settings.cmd_vel_stamped else "geometry_msgs/msg/Twist"
-        self.types = {name: messages.ros_type(t) for name, t in (
+        types = {name: messages.ros_type(t) for name, t in (
             ("scan", "sensor_msgs/msg/LaserScan"), ("odom", "nav_msgs/msg/Odometry"),
             ("tf", "tf2_msgs/msg/TFMessage"), ("cmd_vel", cmd_type))}
-        qos = {"scan": graph.SENSOR_QOS, "tf": graph.TF_QOS}
-        self.publishers = {name: self.node.advertise(name, t.name, t.hash, qos.get(name, graph.DEFAULT_QOS))
-                           for name, t in self.types.items()}
+        publishers = node.advertise_all(types, {"scan": graph.SENSOR_QOS, "tf": graph.TF_QOS})
         self.target = target
         if settings.target_topic and target is not None:
             t = messages.ros_type(TARGET_TYPE)
-            self.node.subscribe(settings.target_topic, t.name, t.hash, graph.DEFAULT_QOS, target.on_sample)
-        self._courier: Courier[RobotState] = Courier(self._publish, "ros2-face")
-
-    def hand(self, state: RobotState) -> None:
-        """From the loop: returns at once (module docstring)."""
-        self._courier.hand(state)
-
-    def counts(self) -> dict[str, object]:
-        return self._courier.counts()
+            node.subscribe(settings.target_topic, t.name, t.hash, graph.DEFAULT_QOS, target.on_sample)
+        super().__init__(node, publishers)
 
     def _publish(self, s: RobotState) -> None:
         pubs = self.publishers
@@ -85,8 +76,3 @@ class RobotFace:
         else:
             cmd = messages.twist(s.cmd_v, s.cmd_w)
         pubs["cmd_vel"].publish(messages.cdr(cmd))
-
-    def close(self) -> None:
-        """The courier first (it publishes through the node), then the node's endpoints and token."""
-        self._courier.close()
-        self.node.close()
