@@ -348,12 +348,11 @@ class Coordinator:
             self._recording.close(RECORD_DRAIN)
 
 
-def main(cfg: CoordinatorConfig, record: str | Path | None = None, foxglove_port: int | None = None,
-         foxglove_host: str = "127.0.0.1") -> int:
-    """The process: signals, session, coordinator, recording and live view; returns the exit status.
-    Raises ConfigError, before anything starts, without TLS and access control (msgs.transport_security)."""
-    require_secure(cfg.zenoh, "follow-fleet run", "coordinator")
-    stop = threading.Event()
+def open_sinks(cfg: CoordinatorConfig, record: str | Path | None, foxglove_port: int | None,
+               foxglove_host: str) -> tuple[Any, Any, Any, Any]:
+    """(fleet_log, its MCAP writer, the live view's server, ros2_log), each None where not asked for: the
+    Foxglove log feeds the file (`record` unless `[ros2] record = "ros2"`) and the live view
+    (`foxglove_port`); the ROS 2 log writes `record` (`"ros2"`) or beside it (`"both"`)."""
     fleet_log = writer = server = ros2_log = None
     schemas = cfg.ros2.record
     foxglove_file = record is not None and schemas != "ros2"
@@ -365,16 +364,26 @@ def main(cfg: CoordinatorConfig, record: str | Path | None = None, foxglove_port
         if foxglove_file:
             writer = open_record(fleet_log, record)
             log.info("recording path=%s schemas=foxglove", record)
+        if foxglove_port is not None:
+            from fleet.foxglove_live import serve
+
+            server = serve(fleet_log, foxglove_port, foxglove_host)
     if record is not None and schemas != "foxglove":
         from fleet.recording import Ros2Log, ros2_path
 
         path = ros2_path(record) if schemas == "both" else Path(record)
         ros2_log = Ros2Log(path)
         log.info("recording path=%s schemas=ros2", path)
-        if foxglove_port is not None:
-            from fleet.foxglove_live import serve
+    return fleet_log, writer, server, ros2_log
 
-            server = serve(fleet_log, foxglove_port, foxglove_host)
+
+def main(cfg: CoordinatorConfig, record: str | Path | None = None, foxglove_port: int | None = None,
+         foxglove_host: str = "127.0.0.1") -> int:
+    """The process: signals, session, coordinator, recording and live view; returns the exit status.
+    Raises ConfigError, before anything starts, without TLS and access control (msgs.transport_security)."""
+    require_secure(cfg.zenoh, "follow-fleet run", "coordinator")
+    stop = threading.Event()
+    fleet_log, writer, server, ros2_log = open_sinks(cfg, record, foxglove_port, foxglove_host)
     notifier = SystemdNotifier.from_env()
     coordinator: Coordinator | None = None
 

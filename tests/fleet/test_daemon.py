@@ -563,3 +563,27 @@ def test_a_bad_config_is_refused_naming_the_key(tmp_path, capsys):
     assert cli.main(["run", "--config", str(config)]) == 2
     assert "plan_rate: 50.0 Hz is outside the allowed range [5.0, 10.0]" in capsys.readouterr().err
 
+
+
+@pytest.mark.parametrize("schemas", ["foxglove", "ros2", "both"])
+def test_the_live_view_starts_whatever_the_recording_and_each_schema_gets_its_file(tmp_path, schemas):
+    from fleet.daemon import open_sinks
+    from ros2face.settings import CoordinatorRos2Settings
+
+    cfg = load(listen=[free_endpoint()], fleet=FLEET)
+    cfg = dataclasses.replace(cfg, ros2=CoordinatorRos2Settings(record=schemas))
+    fleet_log, writer, server, ros2_log = open_sinks(cfg, None, 0, "127.0.0.1")
+    try:
+        assert fleet_log is not None and server is not None and server.port > 0
+        assert writer is None and ros2_log is None
+    finally:
+        server.stop()
+    path = tmp_path / "run.mcap"
+    fleet_log, writer, server, ros2_log = open_sinks(cfg, path, None, "127.0.0.1")
+    assert server is None
+    assert (writer is not None) == (schemas != "ros2") and (ros2_log is not None) == (schemas != "foxglove")
+    for sink in (writer, ros2_log):
+        if sink is not None:
+            sink.close()
+    files = {"foxglove": {"run.mcap"}, "ros2": {"run.mcap"}, "both": {"run.mcap", "run.ros2.mcap"}}[schemas]
+    assert {p.name for p in tmp_path.iterdir()} == files
