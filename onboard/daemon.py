@@ -224,7 +224,7 @@ class OnboardDaemon:
         self.notifier.ready(status=f"{RobotMode.IDLE.name}: devices and session up")
 
     def _open_ros2(self) -> None:
-        from ros2face.robot import RobotFace  # the `ros2` extra: only a robot with the face on needs it
+        from ros2face.robot import RobotFace, RobotState  # the `ros2` extra: robots with the face on only
         from ros2face.target_input import TargetInput
 
         ros2 = self.cfg.ros2
@@ -232,6 +232,7 @@ class OnboardDaemon:
             self.ros2_target = TargetInput(ros2, self.cfg.limits.extent, self.cfg.max_clock_skew, self.clock,
                                            self.rejections)
         self.ros2_face = RobotFace(self.session, ros2, self.robot_id, self.core.mount, self.ros2_target)
+        self._ros2_state, self._unanchor = RobotState, self.core.anchor.inverse()  # per cycle, looked up once
         self._closers.append(self.ros2_face.close)
         log.info("onboard event=ros2_face domain_id=%d namespace=%s target_topic=%s", ros2.domain_id,
                  self.ros2_face.node.name.namespace, ros2.target_topic or "-")
@@ -416,10 +417,8 @@ class OnboardDaemon:
         return out
 
     def _hand_ros2(self, scan: LaserScan | None, report: RobotReport, out: StepOutput) -> None:
-        from ros2face.robot import RobotState
-
-        odom_pose = self.core.anchor.inverse().compose(report.pose)  # the report's pose is anchored
-        self.ros2_face.hand(RobotState(report.stamp, scan, odom_pose, report.v, report.w, out.v, out.w))
+        odom_pose = self._unanchor.compose(report.pose)  # the report's pose is anchored
+        self.ros2_face.hand(self._ros2_state(report.stamp, scan, odom_pose, report.v, report.w, out.v, out.w))
 
     def _inputs_fresh(self, now: float) -> bool:
         s = self.cfg.core.safety
