@@ -16,6 +16,9 @@ cycle reports which rule acted (`SafetyAction`). Rules, in order:
 Stops (2, 5) are immediate, not rate-limited: the acceleration limit governs every other output.
 "Path" is the arc the command drives, swept by the robot's radius plus a margin, from the latest raw scan; a
 return already within that half-width on the robot's forward side lies on every path, at its forward distance.
+A robot already nearer a return than that half-width (beside a wall) sweeps its current clearance less
+`inside_slack` instead, never less than its radius plus `inside_slack`: it may drive on where it comes no
+nearer to anything, rather than only turn in place.
 """
 
 from __future__ import annotations
@@ -76,6 +79,11 @@ class SafetyConfig:
     near_margin: float = param(
         0.05, "v is capped so that d(v) stays this much short of anything beside or ahead that closes in",
         "m", lo=0.0, hi=2.0,
+    )
+    inside_slack: float = param(
+        0.01, "a robot nearer a return than robot_radius + lateral_margin sweeps its path with its clearance "
+        "less this (at least robot_radius plus this): it may drive on where it comes no nearer", "m",
+        lo=0.001, hi=0.5,
     )
 
 
@@ -183,6 +191,18 @@ def _touching(x: np.ndarray, y: np.ndarray, half_width: float) -> np.ndarray:
     return (x >= 0.0) & (x * x + y * y <= half_width * half_width)
 
 
+def _swept_half_width(points: np.ndarray, cfg: SafetyConfig) -> float:
+    """robot_radius + lateral_margin, or, when a return is already nearer the robot's centre than that, the
+    nearest return's distance less inside_slack, at least robot_radius + inside_slack. With the full margin
+    every forward path of a robot beside a wall overlaps the wall, and the planners (the policy above all)
+    rarely turn in place out of it: in the fast fleet's hard scenes 3-8 % of robot steps stood still so."""
+    full = cfg.robot_radius + cfg.lateral_margin
+    if not len(points):
+        return full
+    clearance = math.sqrt(float(np.einsum("ij,ij->i", points, points).min()))
+    return min(full, max(clearance - cfg.inside_slack, cfg.robot_radius + cfg.inside_slack))
+
+
 class SafetyGovernor:
     def __init__(self, cfg: SafetyConfig) -> None:
         self.cfg = cfg
@@ -259,7 +279,7 @@ class SafetyGovernor:
         if (vc, wc) != (v, w):
             action, reason = SafetyAction.LIMIT, "velocity"
         dt = c.max_dt if self.last_time is None else min(max(now - self.last_time, 0.0), c.max_dt)
-        half = c.robot_radius + c.lateral_margin
+        half = _swept_half_width(pts, c)
         d_stop = stopping_distance(vc, c.reaction_time, c.a_max) + c.stop_margin
         # obstacle distance is measured from the robot's front, along the path
         s_obst = path_distance(pts, vc, wc, half) - c.robot_radius if vc != 0.0 else math.inf

@@ -191,3 +191,23 @@ def test_a_person_standing_against_the_side_stops_a_tight_turn_into_them():
     gov2 = SafetyGovernor(CFG)
     gov2.last_v, gov2.last_w, gov2.last_time = 0.2, 0.7, 0.0
     assert gov2.step(0.2, -0.7, 0.1, behind, fresh(0.1), point_speeds=np.zeros(1)).v > 0.0
+
+
+def test_a_robot_inside_its_margin_beside_a_wall_drives_on_where_it_comes_no_nearer():
+    """The wall runs along y = 0.24 m, nearer the centre than robot_radius + lateral_margin (0.25 m): every
+    path overlaps it at full margin. Straight on (parallel) and away from it may drive; into it may not."""
+    wall = np.array([[x, 0.24] for x in np.linspace(-1.0, 2.0, 151)])
+    still = np.zeros(len(wall))
+
+    def drive(w):
+        gov = SafetyGovernor(CFG)
+        gov.last_v, gov.last_w, gov.last_time = 0.3, w, 0.0
+        return gov.step(0.3, w, 0.1, wall, fresh(0.1), point_speeds=still)
+
+    assert drive(0.0).v == 0.3 and drive(0.0).action is SafetyAction.PASS
+    assert drive(-0.5).v == 0.3  # turning right, away from the wall on the left
+    into = drive(0.5)
+    assert into.v == 0.0 and into.action is SafetyAction.STOP
+    # nearer still than robot_radius + inside_slack: the wall touches the body, and nothing forward passes
+    wall[:, 1] = 0.205
+    assert drive(-0.5).v == 0.0
